@@ -1,0 +1,1 @@
+"""The CiA 402 master over python-can: the ``can`` backend."""

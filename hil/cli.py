@@ -1,0 +1,83 @@
+"""The ``stewart-hil`` command line.
+
+Each subcommand lives in ``hil/commands/<name>.py`` with ``add_parser(subparsers)``
+and ``run(args) -> int``; they are imported only when chosen, so ``stewart-hil ik``
+never imports pybullet or python-can. Errors from :mod:`hil.errors` become one
+line on stderr and their exit code; this is the only place that exits.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from hil.errors import EXIT_USAGE, StewartError
+
+# name -> one-line help; the module hil.commands.<module> implements it.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "ik": ("ik", "inverse kinematics: six leg lengths per pose"),
+    "fk": ("fk", "forward kinematics: the pose for six leg lengths"),
+    "sizing": ("sizing", "the paper's actuator sizing beside the Jacobian statics"),
+    "bench": ("bench", "benchmarks: print a table and write JSON"),
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        # One line, the documented usage exit code.
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    parser = _Parser(prog="stewart-hil", description=__doc__.splitlines()[0])
+    parser.add_argument("--config", metavar="FILE", help="TOML config (default: the shipped one)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    for name, (module, help_text) in COMMANDS.items():
+        if only is not None and name != only:
+            sub.add_parser(name, help=help_text, add_help=False)
+            continue
+        mod = importlib.import_module(f"hil.commands.{module}")
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        mod.add_arguments(p)
+        p.set_defaults(_run=mod.run)
+    return parser
+
+
+def _chosen(argv: Sequence[str]) -> str | None:
+    it = iter(argv)
+    for a in it:
+        if a == "--config":
+            next(it, None)
+        elif a.startswith("--config="):
+            continue
+        elif a in COMMANDS:
+            return a
+        elif not a.startswith("-"):
+            return None
+    return None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args_in = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(_chosen(args_in))
+    args = parser.parse_args(args_in)
+    try:
+        code: int = args._run(args)
+    except StewartError as exc:
+        print(f"stewart-hil {args.command}: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(f"stewart-hil {args.command}: interrupted", file=sys.stderr)
+        return 130
+    return code
+
+
+def entry() -> None:
+    sys.exit(main())
+
+
+if __name__ == "__main__":
+    entry()

@@ -1,0 +1,1 @@
+"""Subcommands of ``stewart-hil``; see :mod:`hil.cli` for the contract."""

@@ -1,0 +1,1 @@
+"""The MAVLink motion feed and classical-washout motion cueing."""

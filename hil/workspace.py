@@ -1,0 +1,157 @@
+"""The workspace: stroke, joint cone angles and distance from singularity.
+
+:func:`evaluate` is vectorized over whole trajectories and returns margins for
+every pose and leg; :func:`violations` turns them into records naming the
+leg, quantity, value, limit and margin. A margin < 0 is a violation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from hil.errors import WorkspaceError
+from hil.geometry import Platform
+from hil.kinematics import as_poses, inverse_kinematics, leg_vectors, twist_jacobian
+from hil.rotation import rotation_matrices
+
+Array = npt.NDArray[np.float64]
+
+# Home is exactly the retracted end stop, so float noise there is not a violation.
+STROKE_TOLERANCE_M = 1e-9
+
+
+@dataclass(frozen=True)
+class Violation:
+    index: int  # which pose (row) of the input
+    leg: int | None  # 1..6, None for the whole platform (condition number)
+    quantity: str  # "stroke_min", "stroke_max", "base_cone", "platform_cone", "condition"
+    value: float
+    limit: float
+    margin: float  # limit distance; negative = by how much the limit is exceeded
+    unit: str
+
+    def describe(self) -> str:
+        who = f"leg {self.leg}" if self.leg is not None else "platform"
+        scale, unit = (1000.0, "mm") if self.unit == "m" else (1.0, self.unit)
+        return (
+            f"{who} {self.quantity} = {self.value * scale:.2f} {unit} "
+            f"(limit {self.limit * scale:.2f} {unit}, over by {-self.margin * scale:.2f} {unit})"
+        )
+
+
+@dataclass(frozen=True)
+class WorkspaceReport:
+    lengths_m: Array  # (N, 6)
+    stroke_m: Array  # (N, 6) actuator position, 0 = retracted
+    base_cone_deg: Array  # (N, 6)
+    platform_cone_deg: Array  # (N, 6)
+    condition: Array  # (N,)
+    margins: dict[str, Array]  # quantity → (N, 6) or (N,) margins
+    limits: dict[str, float]
+
+    @property
+    def ok(self) -> Array:
+        """(N,) True where the pose is inside every limit."""
+        good = np.ones(self.condition.shape[0], dtype=bool)
+        for m in self.margins.values():
+            good &= (m >= 0).all(axis=1) if m.ndim == 2 else m >= 0
+        return good
+
+    def min_margins(self) -> dict[str, float]:
+        return {k: float(np.min(v)) for k, v in self.margins.items()}
+
+
+_UNITS = {
+    "stroke_min": "m",
+    "stroke_max": "m",
+    "base_cone": "deg",
+    "platform_cone": "deg",
+    "condition": "",
+}
+
+
+def _angle_deg(a: Array, b: Array) -> Array:
+    cos = np.clip(np.einsum("...i,...i->...", a, b), -1.0, 1.0)
+    out: Array = np.degrees(np.arccos(cos))
+    return out
+
+
+def evaluate(platform: Platform, poses: object) -> WorkspaceReport:
+    q = as_poses(poses)
+    lengths = inverse_kinematics(platform, q)
+    stroke = lengths - platform.home_leg_m
+    legs = leg_vectors(platform, q)
+    u = legs / lengths[..., None]
+    base_cone = _angle_deg(u, platform.home_axis[None])
+    r = rotation_matrices(q[:, 3:], platform.euler)
+    u_plat = np.einsum("nji,nkj->nki", r, u)  # leg direction in the platform frame
+    plat_cone = _angle_deg(u_plat, platform.home_axis[None])
+    jac = twist_jacobian(platform, q)
+    jac[:, :, 3:] /= platform.char_length_m
+    sv = np.linalg.svd(jac, compute_uv=False)
+    with np.errstate(divide="ignore"):
+        cond = np.where(sv[:, -1] > 0, sv[:, 0] / np.maximum(sv[:, -1], 1e-300), np.inf)
+    base_lim = float(np.degrees(platform.base_cone_rad))
+    plat_lim = float(np.degrees(platform.platform_cone_rad))
+    margins = {
+        "stroke_min": stroke + STROKE_TOLERANCE_M,
+        "stroke_max": platform.stroke_m + STROKE_TOLERANCE_M - stroke,
+        "base_cone": base_lim - base_cone,
+        "platform_cone": plat_lim - plat_cone,
+        "condition": platform.max_condition - cond,
+    }
+    limits = {
+        "stroke_min": 0.0,
+        "stroke_max": platform.stroke_m,
+        "base_cone": base_lim,
+        "platform_cone": plat_lim,
+        "condition": platform.max_condition,
+    }
+    return WorkspaceReport(lengths, stroke, base_cone, plat_cone, cond, margins, limits)
+
+
+def violations(report: WorkspaceReport, first_only: bool = False) -> list[Violation]:
+    """Every violation in pose order (then by quantity and leg); optionally just the first."""
+    values = {
+        "stroke_min": report.stroke_m,
+        "stroke_max": report.stroke_m,
+        "base_cone": report.base_cone_deg,
+        "platform_cone": report.platform_cone_deg,
+        "condition": report.condition,
+    }
+    found: list[Violation] = []
+    bad_rows = np.flatnonzero(~report.ok)
+    for row in bad_rows:
+        for qty, m in report.margins.items():
+            if m.ndim == 1:
+                if m[row] < 0:
+                    found.append(
+                        Violation(int(row), None, qty, float(values[qty][row]),
+                                  report.limits[qty], float(m[row]), _UNITS[qty])
+                    )
+                continue
+            for leg in np.flatnonzero(m[row] < 0):
+                found.append(
+                    Violation(int(row), int(leg) + 1, qty, float(values[qty][row, leg]),
+                              report.limits[qty], float(m[row, leg]), _UNITS[qty])
+                )
+        if first_only and found:
+            return found[:1]
+    return found
+
+
+def check_pose(platform: Platform, pose: object) -> list[Violation]:
+    return violations(evaluate(platform, pose))
+
+
+def require_reachable(platform: Platform, poses: object) -> WorkspaceReport:
+    """Raise WorkspaceError naming the first violation; return the report otherwise."""
+    report = evaluate(platform, poses)
+    first = violations(report, first_only=True)
+    if first:
+        v = first[0]
+        raise WorkspaceError(f"pose {v.index}: {v.describe()}")
+    return report

@@ -1,0 +1,1 @@
+"""The PyBullet digital twin: the ``sim`` backend. Only this package imports pybullet."""

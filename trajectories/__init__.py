@@ -1,0 +1,1 @@
+"""Jerk-limited pose trajectories (Ruckig): pure planning, no I/O, no clock."""
