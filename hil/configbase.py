@@ -54,10 +54,10 @@ def _coerce(section: str, key: str, hint: Any, value: Any) -> Any:
             raise ConfigError(f"{where} = {value!r}: must be a list of {len(args)} values")
         return tuple(_coerce(section, key, a, v) for a, v in zip(args, value, strict=True))
     if origin in (typing.Union, types.UnionType):
-        args = [a for a in typing.get_args(hint) if a is not type(None)]
+        members = [a for a in typing.get_args(hint) if a is not type(None)]
         if value is None:
             return None
-        return _coerce(section, key, args[0], value)
+        return _coerce(section, key, members[0], value)
     if typing.get_origin(hint) is typing.Literal:
         allowed = typing.get_args(hint)
         if value not in allowed:
@@ -73,7 +73,7 @@ def build_section(cls: type[S], data: Mapping[str, Any]) -> S:
     if not isinstance(data, Mapping):
         raise ConfigError(f"[{section}] must be a table")
     hints = typing.get_type_hints(cls)
-    fields = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    fields = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - fields)
     if unknown:
         allowed = ", ".join(sorted(fields))

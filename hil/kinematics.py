@@ -21,6 +21,7 @@ Array = npt.NDArray[np.float64]
 
 FK_TOLERANCE_M = 1e-9
 FK_MAX_ITERATIONS = 50
+POLISH_BELOW_M = 1e-13
 
 
 def as_poses(poses: object, name: str = "pose") -> Array:
@@ -57,23 +58,40 @@ def leg_vectors(platform: Platform, poses: object) -> Array:
     r = rotation_matrices(q[:, 3:], platform.euler)
     p = q[:, :3].copy()
     p[:, 2] += platform.home_height_m
-    return p[:, None, :] + np.einsum("nij,kj->nki", r, platform.plat) - platform.base[None]
+    out: Array = p[:, None, :] + np.einsum("nij,kj->nki", r, platform.plat) - platform.base[None]
+    return out
+
+
+def _first_columns(q: Array, order: str) -> tuple[Array, ...]:
+    """The six entries of R's first two columns, each (N, 1): all IK needs (anchors have z = 0)."""
+    c = np.cos(q[:, 3:])
+    s = np.sin(q[:, 3:])
+    cr, cp, cy = c[:, 0:1], c[:, 1:2], c[:, 2:3]
+    sr, sp, sy = s[:, 0:1], s[:, 1:2], s[:, 2:3]
+    if order == "zyx":
+        spsr = sp * sr
+        return cy * cp, cy * spsr - sy * cr, sy * cp, sy * spsr + cy * cr, -sp, cp * sr
+    srsp = sr * sp
+    crsp = cr * sp
+    return (cp * cy, -cp * sy, cr * sy + srsp * cy, cr * cy - srsp * sy,
+            sr * sy - crsp * cy, sr * cy + crsp * sy)
 
 
 def inverse_kinematics(platform: Platform, poses: object) -> Array:
     """(N, 6) or (6,) poses → (N, 6) leg lengths (m). No Python loop over poses."""
     q = as_poses(poses)
-    r = rotation_matrices(q[:, 3:], platform.euler)
-    px = q[:, 0:1]
-    py = q[:, 1:2]
-    pz = q[:, 2:3] + platform.home_height_m
-    # P_i has z = 0 in the platform frame, so only the first two columns of R matter.
+    r00, r01, r10, r11, r20, r21 = _first_columns(q, platform.euler)
     P = platform.plat
     B = platform.base
-    lx = px + r[:, 0, 0:1] * P[:, 0] + r[:, 0, 1:2] * P[:, 1] - B[:, 0]
-    ly = py + r[:, 1, 0:1] * P[:, 0] + r[:, 1, 1:2] * P[:, 1] - B[:, 1]
-    lz = pz + r[:, 2, 0:1] * P[:, 0] + r[:, 2, 1:2] * P[:, 1] - B[:, 2]
-    out: Array = np.sqrt(lx * lx + ly * ly + lz * lz)
+    lx = (q[:, 0:1] - B[:, 0]) + r00 * P[:, 0] + r01 * P[:, 1]
+    ly = (q[:, 1:2] - B[:, 1]) + r10 * P[:, 0] + r11 * P[:, 1]
+    lz = (q[:, 2:3] + (platform.home_height_m - B[:, 2])) + r20 * P[:, 0] + r21 * P[:, 1]
+    lx *= lx
+    ly *= ly
+    lz *= lz
+    lx += ly
+    lx += lz
+    out: Array = np.sqrt(lx, out=lx)
     return out
 
 
@@ -165,8 +183,37 @@ class FkResult:
 
     pose: Array
     converged: bool
-    iterations: int
-    residual_m: float
+    iterations: int  # Newton steps taken
+    residual_m: float  # largest leg residual at the last evaluation (before a final polish)
+
+
+def _rotation_stack(angles: Array, order: str) -> Array:
+    """(4, 3, 2): the first two columns of R, ∂R/∂roll, ∂R/∂pitch, ∂R/∂yaw for one pose.
+
+    Platform anchors lie in the platform's z = 0 plane, so the third column never
+    matters; writing the entries out is ~10× cheaper than multiplying matrices.
+    """
+    cr, sr = math.cos(angles[0]), math.sin(angles[0])
+    cp, sp = math.cos(angles[1]), math.sin(angles[1])
+    cy, sy = math.cos(angles[2]), math.sin(angles[2])
+    if order == "zyx":
+        flat = [
+            cy * cp, cy * sp * sr - sy * cr, sy * cp, sy * sp * sr + cy * cr, -sp, cp * sr,
+            0.0, cy * sp * cr + sy * sr, 0.0, sy * sp * cr - cy * sr, 0.0, cp * cr,
+            -cy * sp, cy * cp * sr, -sy * sp, sy * cp * sr, -cp, -sp * sr,
+            -sy * cp, -sy * sp * sr - cy * cr, cy * cp, cy * sp * sr - sy * cr, 0.0, 0.0,
+        ]
+    else:
+        flat = [
+            cp * cy, -cp * sy, cr * sy + sr * sp * cy, cr * cy - sr * sp * sy,
+            sr * sy - cr * sp * cy, sr * cy + cr * sp * sy,
+            0.0, 0.0, -sr * sy + cr * sp * cy, -sr * cy - cr * sp * sy,
+            cr * sy + sr * sp * cy, cr * cy - sr * sp * sy,
+            -sp * cy, sp * sy, sr * cp * cy, -sr * cp * sy, -cr * cp * cy, cr * cp * sy,
+            -cp * sy, -cp * cy, cr * cy - sr * sp * sy, -cr * sy - sr * sp * cy,
+            sr * cy + cr * sp * sy, -sr * sy + cr * sp * cy,
+        ]
+    return np.array(flat).reshape(4, 3, 2)
 
 
 def forward_kinematics_result(
@@ -177,26 +224,43 @@ def forward_kinematics_result(
     tol_m: float = FK_TOLERANCE_M,
     max_iterations: int = FK_MAX_ITERATIONS,
 ) -> FkResult:
-    """Newton–Raphson on the leg residual with the analytic Jacobian.
+    """Newton–Raphson on the leg residual with the analytic Jacobian ∂l/∂pose.
 
-    ``guess`` warm-starts from the last pose (default: the neutral pose).
+    ``guess`` warm-starts from the last pose (default: the neutral pose). This
+    is the per-tick path for one pose, so it avoids the batched helpers' overhead.
     """
     target = as_legs(lengths)
     q = platform.neutral_pose if guess is None else as_poses(guess, "guess")[0].copy()
+    pt = platform.plat[:, :2].T  # (2, 6): anchors have z = 0
+    bt = platform.base.T
+    lift = np.array([0.0, 0.0, platform.home_height_m])
+    jac = np.empty((6, 6))
     residual = math.inf
+    it = 0
     for it in range(max_iterations + 1):
-        length, jac = pose_jacobian(platform, q)
-        err = length[0] - target
-        residual = float(np.max(np.abs(err)))
-        if residual <= tol_m:
+        rot = _rotation_stack(q[3:], platform.euler)
+        rp = rot @ pt  # (4, 3, 6): R·P_i and its derivatives
+        legs = rp[0] + (q[:3] + lift)[:, None] - bt
+        length = np.sqrt((legs * legs).sum(axis=0))
+        err = length - target
+        residual = float(np.abs(err).max())
+        done = residual <= tol_m
+        if done and residual <= POLISH_BELOW_M:
             return FkResult(q, True, it, residual)
-        if it == max_iterations:
+        if it == max_iterations and not done:
             break
+        u = legs / length
+        jac[:, :3] = u.T
+        jac[:, 3:] = (u[None] * rp[1:]).sum(axis=1).T
         try:
-            step = np.linalg.solve(jac[0], err)
+            step = np.linalg.solve(jac, err)
         except np.linalg.LinAlgError:
             break
         q = q - step
+        if done:
+            # One more Newton step from inside the tolerance costs no extra evaluation
+            # and, converging quadratically, takes the pose error from ~1e-9 to ~1e-16.
+            return FkResult(q, True, it + 1, residual)
         if not np.isfinite(q).all() or np.abs(q[3:]).max() > 4 * math.pi:
             break
     return FkResult(q, False, it, residual)

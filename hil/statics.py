@@ -102,8 +102,8 @@ def static_leg_forces(platform: Platform, mass: MassModel, poses: object) -> Arr
     """(N, 6) actuator forces (N, + pushes) holding each pose at rest."""
     _, jac = pose_jacobian(platform, poses)
     grad = potential_gradient(platform, mass, poses)
-    out: Array = np.linalg.solve(np.transpose(jac, (0, 2, 1)), grad[..., None])[..., 0]
-    return out
+    out = np.linalg.solve(np.transpose(jac, (0, 2, 1)), grad[..., None])[..., 0]
+    return np.asarray(out, dtype=np.float64)
 
 
 @dataclass(frozen=True)

@@ -123,7 +123,7 @@ def violations(report: WorkspaceReport, first_only: bool = False) -> list[Violat
         "condition": report.condition,
     }
     found: list[Violation] = []
-    bad_rows = np.flatnonzero(~report.ok)
+    bad_rows = np.flatnonzero(np.logical_not(report.ok))
     for row in bad_rows:
         for qty, m in report.margins.items():
             if m.ndim == 1:

@@ -1,0 +1,64 @@
+# stewart-hil: `make demo` runs the main job, `make test` runs every test.
+# Both create .venv and install everything on a fresh machine.
+
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.stamp-install
+OUT ?= out
+VCAN_VM ?= ../shared/ci/vcan-vm.sh
+FIRMWARE := $(wildcard firmware_proto/Makefile)
+
+.PHONY: install demo test sysdeps firmware firmware-test lint pytest test-vcan bench soak faults fuzz clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+
+$(STAMP): $(BIN)/python pyproject.toml $(wildcard setup.py)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e '.[dev]'
+	touch $@
+
+install: $(STAMP)
+
+sysdeps:
+	@./scripts/sysdeps.sh
+
+firmware: sysdeps
+ifneq ($(FIRMWARE),)
+	$(MAKE) -C firmware_proto host
+endif
+
+demo: install firmware
+	$(BIN)/stewart-hil demo --out $(OUT)/demo
+
+firmware-test: sysdeps
+ifneq ($(FIRMWARE),)
+	$(MAKE) -C firmware_proto host test cross fuzz-short
+endif
+
+lint: install
+	$(BIN)/ruff check .
+	$(BIN)/mypy
+
+pytest: install firmware
+	$(BIN)/pytest -q -m "not vcan"
+
+# The socketcan tests need a kernel with CAN; this one has none, so they run in a
+# small VM with a real vcan0 when its script is there (CI), and skip otherwise.
+test-vcan: install firmware
+	@if [ -x "$(VCAN_VM)" ]; then \
+	  VM_RW="$(CURDIR)" $(VCAN_VM) $(CURDIR)/$(BIN)/python -m pytest -q -p no:cacheprovider -m vcan tests/; \
+	  rc=$$?; [ $$rc -eq 5 ] && { echo "test-vcan: no vcan tests collected"; rc=0; }; exit $$rc; \
+	else echo "test-vcan: skipped: $(VCAN_VM) not found (needs a kernel with vcan)"; fi
+
+test: firmware-test lint pytest test-vcan
+
+bench: install firmware
+	$(BIN)/stewart-hil bench --json $(OUT)/bench.json
+
+clean:
+	rm -rf $(OUT) build *.egg-info .mypy_cache .ruff_cache .pytest_cache
+ifneq ($(FIRMWARE),)
+	$(MAKE) -C firmware_proto clean
+endif

@@ -1,0 +1,61 @@
+"""``stewart-hil bench``: run benchmark sections, print a table, write JSON."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import platform as host
+import time
+from pathlib import Path
+from typing import Any
+
+from hil.bench import SECTIONS
+from hil.commands.common import config_and_platform
+from hil.errors import EXIT_OK, InputError
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", metavar="FILE", help="write all figures as JSON")
+    p.add_argument("--only", metavar="A,B", help=f"sections to run (of {', '.join(SECTIONS)})")
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:,.3f}" if abs(v) < 1e5 else f"{v:,.0f}"
+    return str(v)
+
+
+def run(args: argparse.Namespace) -> int:
+    config, platform = config_and_platform(args)
+    names = list(SECTIONS)
+    if args.only:
+        names = [n.strip() for n in args.only.split(",")]
+        bad = [n for n in names if n not in SECTIONS]
+        if bad:
+            raise InputError(f"--only: unknown section {bad[0]!r}; allowed: {', '.join(SECTIONS)}")
+    results: dict[str, Any] = {
+        "host": {"python": host.python_version(), "machine": host.machine(),
+                 "time": time.strftime("%Y-%m-%dT%H:%M:%S")},
+    }
+    for name in names:
+        try:
+            module = importlib.import_module(SECTIONS[name])
+        except ModuleNotFoundError as exc:
+            print(f"[{name}] not available: {exc}")
+            results[name] = {"skipped": str(exc)}
+            continue
+        print(f"[{name}]", flush=True)
+        figures: dict[str, Any] = module.run_bench(config, platform)
+        results[name] = figures
+        width = max((len(k) for k in figures), default=0)
+        for k, v in figures.items():
+            if isinstance(v, dict | list):
+                v = json.dumps(v)
+            print(f"  {k.ljust(width)}  {_fmt(v)}", flush=True)
+    if args.json:
+        path = Path(args.json)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
+        print(f"wrote {path}")
+    return EXIT_OK

@@ -1,0 +1,62 @@
+"""Helpers shared by subcommands: config loading, pose parsing."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+from pathlib import Path
+
+from hil.config import Config, load_config
+from hil.errors import InputError
+from hil.geometry import Platform
+
+
+def config_and_platform(args: argparse.Namespace, euler: str | None = None) -> tuple[Config, Platform]:
+    config = load_config(getattr(args, "config", None))
+    if euler is not None:
+        config = config.replace("geometry", euler=euler)
+    return config, Platform.from_config(config)
+
+
+def parse_numbers(text: str, count: int, what: str) -> list[float]:
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) != count:
+        raise InputError(f"{what}: expected {count} comma-separated numbers, got {len(parts)}")
+    out = []
+    for p in parts:
+        try:
+            v = float(p)
+        except ValueError:
+            raise InputError(f"{what}: {p!r} is not a number") from None
+        if not math.isfinite(v):
+            raise InputError(f"{what}: {p!r} is not finite")
+        out.append(v)
+    return out
+
+
+def read_pose_csv(path: str) -> list[list[float]]:
+    """Rows of x,y,z,roll,pitch,yaw; a header row of names is allowed."""
+    try:
+        with Path(path).open(newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as exc:
+        raise InputError(f"cannot read {path}: {exc.strerror}") from None
+    poses = []
+    for n, row in enumerate(rows, start=1):
+        if not row or row[0].strip().startswith("#"):
+            continue
+        if n == 1 and not _is_number(row[0]):
+            continue
+        poses.append(parse_numbers(",".join(row), 6, f"{path} line {n}"))
+    if not poses:
+        raise InputError(f"{path}: no poses (expected rows x,y,z,roll,pitch,yaw)")
+    return poses
+
+
+def _is_number(s: str) -> bool:
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return True
