@@ -1,0 +1,160 @@
+#include "board.h"
+#include "unit.h"
+
+static drive d;
+static board b;
+
+static void step_to(int32_t target)
+{
+    rpdo(&d, 0x0F, target);
+    bus_sync(&d);
+}
+
+static void test_enable_with_target_equal_actual(void)
+{
+    start(&d, &b, 1);
+    b.position = 80000;
+    enable_csp(&d, &b);
+    CHECK_EQ(d.state, DS402_OPERATION_ENABLED);
+    CHECK_EQ(d.pos_demand, 80000);
+    CHECK_EQ(b.pulse_ns, 1000000u + (uint32_t)(80000ull * 1000000ull / 190000ull));
+}
+
+static void test_enable_with_stale_target_faults(void)
+{
+    start(&d, &b, 2);
+    b.position = 20000;
+    nmt(&d, 0x01, 2);
+    rpdo(&d, 0x06, 0);
+    bus_sync(&d);
+    rpdo(&d, 0x07, 0);
+    bus_sync(&d);
+    board_clear(&b);
+    rpdo(&d, 0x0F, 0); /* target 0 while the leg is at 20 mm */
+    bus_sync(&d);
+    CHECK_EQ(d.state, DS402_FAULT_REACTION_ACTIVE);
+    CHECK_EQ(d.error_code, 0x8611);
+    CHECK(b.n_tx >= 1);
+    const uint8_t want[8] = {0x11, 0x86, 0x21, 0x01, 0, 0, 0, 0};
+    CHECK_EQ(b.tx[0].id, 0x82);
+    for (int i = 0; i < 8; i++) {
+        CHECK_EQ(b.tx[0].data[i], want[i]);
+    }
+    CHECK(d.statusword & 0x2000);
+    CHECK_EQ(d.pos_demand, 20000); /* no lunge */
+}
+
+static void test_jump_in_operation_faults(void)
+{
+    start(&d, &b, 1);
+    enable_csp(&d, &b);
+    step_to(9000);
+    CHECK_EQ(d.state, DS402_OPERATION_ENABLED);
+    drive_process(&d, 10000);
+    CHECK_EQ(d.pos_demand, 9000);
+    b.position = 9000;
+    step_to(9000 + 10001);
+    CHECK_EQ(d.state, DS402_FAULT_REACTION_ACTIVE);
+}
+
+static void test_interpolation(void)
+{
+    start(&d, &b, 1);
+    enable_csp(&d, &b);
+    step_to(1000);
+    drive_process(&d, 5000);
+    CHECK_EQ(d.pos_demand, 500);
+    drive_process(&d, 5000);
+    CHECK_EQ(d.pos_demand, 1000);
+    drive_process(&d, 5000);
+    CHECK_EQ(d.pos_demand, 1000);
+    CHECK_EQ(sdo_write(&d, &b, 0x60C2, 1, 20, 1), 0);
+    step_to(2000);
+    drive_process(&d, 5000);
+    CHECK_EQ(d.pos_demand, 1250);
+    CHECK_EQ(sdo_write(&d, &b, 0x60C2, 2, 0xFC, 1), 0); /* 20 x 100 us = 2 ms */
+    step_to(3000);
+    drive_process(&d, 1000);
+    CHECK_EQ(d.pos_demand, 1250 + 875);
+}
+
+static void test_following_error_timeout(void)
+{
+    start(&d, &b, 1);
+    CHECK_EQ(sdo_write(&d, &b, 0x6065, 0, 2000, 4), 0);
+    enable_csp(&d, &b);
+    int32_t t = 0;
+    int cycles = 0;
+    while (d.state == DS402_OPERATION_ENABLED && cycles < 200) {
+        t += 1000; /* the leg (board position) never moves */
+        step_to(t);
+        drive_process(&d, 10000);
+        cycles++;
+    }
+    CHECK_EQ(d.state, DS402_FAULT_REACTION_ACTIVE);
+    CHECK_EQ(d.error_code, 0x8611);
+    /* window 2 mm reached after 3 cycles, then 100 ms of timeout */
+    CHECK(cycles >= 12 && cycles <= 14);
+}
+
+static void test_following_error_recovers_inside_timeout(void)
+{
+    start(&d, &b, 1);
+    CHECK_EQ(sdo_write(&d, &b, 0x6065, 0, 2000, 4), 0);
+    enable_csp(&d, &b);
+    for (int32_t t = 1000; t <= 3000; t += 1000) {
+        step_to(t);
+        drive_process(&d, 10000);
+    }
+    drive_process(&d, 50000);
+    b.position = 3000; /* the leg catches up before the timeout */
+    drive_process(&d, 1000);
+    drive_process(&d, 200000);
+    CHECK_EQ(d.state, DS402_OPERATION_ENABLED);
+}
+
+static void test_software_limits(void)
+{
+    start(&d, &b, 1);
+    CHECK_EQ(sdo_write(&d, &b, 0x607D, 2, 5000, 4), 0);
+    b.position = 4000;
+    enable_csp(&d, &b);
+    step_to(8000);
+    drive_process(&d, 10000);
+    CHECK_EQ(d.pos_demand, 5000);
+    CHECK(d.statusword & 0x0800);
+    step_to(4500);
+    CHECK(!(d.statusword & 0x0800));
+}
+
+static void test_pwm_50hz_and_mapping(void)
+{
+    start(&d, &b, 1);
+    b.position = 95000;
+    enable_csp(&d, &b);
+    CHECK_EQ(b.pulse_ns, 1500000);
+    int before = b.pwm_writes;
+    for (int i = 0; i < 100; i++) {
+        drive_process(&d, 1000);
+    }
+    CHECK_EQ(b.pwm_writes - before, 5);
+    CHECK_EQ(d.screw_mrev, 95000 * 1000 / 5000);
+    CHECK_EQ(sdo_write(&d, &b, 0x2001, 0, 2200, 2), 0);
+    drive_process(&d, 20000);
+    CHECK_EQ(b.pulse_ns, 1600000);
+    b.position = 190000;
+    CHECK_EQ(servo_pulse_ns(&d, 250000), 2200000);
+    CHECK_EQ(servo_pulse_ns(&d, -5), 1000000);
+}
+
+const unit_case csp_cases[] = {
+    {"CSP enable at target = actual", test_enable_with_target_equal_actual},
+    {"CSP stale target at enable faults", test_enable_with_stale_target_faults},
+    {"CSP setpoint jump faults", test_jump_in_operation_faults},
+    {"CSP interpolation 0x60C2", test_interpolation},
+    {"CSP following error timeout", test_following_error_timeout},
+    {"CSP following error recovers", test_following_error_recovers_inside_timeout},
+    {"CSP software position limits", test_software_limits},
+    {"servo PWM 50 Hz and mapping", test_pwm_50hz_and_mapping},
+    {NULL, NULL},
+};
