@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "fk": ("fk", "forward kinematics: the pose for six leg lengths"),
     "sizing": ("sizing", "the paper's actuator sizing beside the Jacobian statics"),
     "bench": ("bench", "benchmarks: print a table and write JSON"),
+    "check": ("check", "pre-flight a trajectory: workspace margins or the first violation"),
 }
 
 

@@ -1,0 +1,123 @@
+"""Following a live target, one tick per call: jerk-limited, inside the workspace.
+
+The source gives a target pose each tick and, where it has them, its velocity
+and acceleration; missing ones are estimated by differencing successive
+targets. The follower aims at the target's state one tick ahead (so a
+consistent feed is met exactly), and every target is checked against the
+workspace first: one outside is replaced by the last reachable pose on the way
+from the present pose toward it, at rest, and never passed on.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from hil.geometry import Platform
+from hil.workspace import evaluate, require_reachable
+from trajectories.planner import DOFS, check_rate, finite_vector
+from trajectories.tracking import Step, Tracker
+from trajectories.trajectory import State, state_at
+
+Array = npt.NDArray[np.float64]
+
+# Two rounds of this many scale factors find the boundary to 1/CLAMP_POINTS² of the way.
+CLAMP_POINTS = 32
+
+
+def clamp_to_workspace(platform: Platform, start: Array, target: Array) -> tuple[Array, bool]:
+    """``target`` if reachable, else the last reachable pose on the line from ``start``.
+
+    ``start`` must be reachable. The line is searched on a grid of scale
+    factors, then again between the last good and first bad factor.
+    """
+    if bool(evaluate(platform, target).ok[0]):
+        return target, False
+    lo, hi = 0.0, 1.0
+    for _ in range(2):
+        s = np.linspace(lo, hi, CLAMP_POINTS + 1)
+        ok = evaluate(platform, start[None, :] + s[:, None] * (target - start)[None, :]).ok
+        bad = np.flatnonzero(np.logical_not(ok))
+        first_bad = int(bad[0]) if bad.size else CLAMP_POINTS
+        lo, hi = float(s[max(first_bad - 1, 0)]), float(s[first_bad])
+    return start + lo * (target - start), True
+
+
+class Follower:
+    """Jerk-limited following of a target that changes every tick.
+
+    ``update`` advances one tick (``1/rate_hz``) and returns the commanded pose,
+    velocity and acceleration for the end of that tick. ``jumps`` counts ticks
+    on which Ruckig's plan to the target state was a detour and was replaced;
+    ``clamped`` counts targets outside the workspace.
+    """
+
+    def __init__(
+        self,
+        config: Any,
+        platform: Platform,
+        rate_hz: float,
+        initial_pose: object,
+        *,
+        predict: bool = True,
+        jump_ticks: float = 5.0,
+        time_constant_s: float = 0.1,
+    ) -> None:
+        self.dt = check_rate(rate_hz)
+        self.platform = platform
+        self.predict = predict
+        self.tracker = Tracker(
+            config.planner, rate_hz, jump_ticks=jump_ticks, time_constant_s=time_constant_s
+        )
+        pose = finite_vector(initial_pose, "initial pose")
+        require_reachable(platform, pose)
+        self.pose = pose
+        self.vel = np.zeros(DOFS)
+        self.acc = np.zeros(DOFS)
+        self.jumps = 0
+        self.clamped = 0
+        self.ticks = 0
+        self.last_mode = "rest"
+        self._prev_pos: Array | None = None
+        self._prev_vel: Array | None = None
+
+    @property
+    def state(self) -> State:
+        return self.pose.copy(), self.vel.copy(), self.acc.copy()
+
+    def _estimate(
+        self, pos: Array, vel: Array | None, acc: Array | None
+    ) -> tuple[Array, Array]:
+        if vel is None:
+            vel = np.zeros(DOFS) if self._prev_pos is None else (pos - self._prev_pos) / self.dt
+        if acc is None:
+            acc = np.zeros(DOFS) if self._prev_vel is None else (vel - self._prev_vel) / self.dt
+        self._prev_pos, self._prev_vel = pos, vel
+        return vel, acc
+
+    def update(
+        self, target_pose: object, target_vel: object = None, target_acc: object = None
+    ) -> State:
+        pos = finite_vector(target_pose, "target pose")
+        vel_in = None if target_vel is None else finite_vector(target_vel, "target velocity")
+        acc_in = None if target_acc is None else finite_vector(target_acc, "target acceleration")
+        vel, acc = self._estimate(pos, vel_in, acc_in)
+        if self.predict:
+            pos = pos + vel * self.dt + 0.5 * acc * self.dt**2
+            vel = vel + acc * self.dt
+        here = (self.pose, self.vel, self.acc)
+        reachable, was_clamped = clamp_to_workspace(self.platform, self.pose, pos)
+        step: Step
+        if was_clamped:
+            self.clamped += 1
+            step = self.tracker.rest(here, reachable)
+        else:
+            step = self.tracker.step(here, (pos, vel, acc))
+            if step.mode == "velocity":
+                self.jumps += 1
+        self.pose, self.vel, self.acc = state_at(step.traj, self.dt)
+        self.last_mode = step.mode
+        self.ticks += 1
+        return self.state

@@ -1,0 +1,109 @@
+"""One tick of jerk-limited tracking of a moving target state: the core of the
+streaming follower and of the tracked spiral. Pure: no clock, no I/O.
+
+Each tick Ruckig plans from the present state to the target state (position,
+velocity, acceleration) with a minimum duration of one tick, so a consistent
+target is met exactly at the next tick. Every plan starts from the present
+state and keeps the limits, so the output is continuous in position, velocity
+and acceleration whatever the target does. What can go wrong is a *jump*: a
+target state that cannot be met within a tick (noise, an inconsistent source)
+makes Ruckig plan a long detour, whose first tick wanders off. A plan longer
+than ``jump_ticks`` ticks is such a jump; the tick is then planned instead with
+Ruckig's velocity interface toward the target velocity plus a proportional
+correction of the position error, which converges without detours.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import ruckig
+
+from trajectories.limits import PlannerConfig
+from trajectories.planner import DOFS, calculate, check_rate, make_input, set_current
+from trajectories.trajectory import State
+
+Array = npt.NDArray[np.float64]
+
+# Targets are kept this far inside the limits so Ruckig never sees a boundary case.
+TARGET_LIMIT_FRACTION = 0.98
+
+
+@dataclass(frozen=True)
+class Step:
+    traj: ruckig.Trajectory  # valid from the present state; sample at one tick
+    mode: str  # "state", "velocity" (after a jump) or "rest" (stop at a pose)
+    planned_s: float  # the duration of the state plan (the jump detector's input)
+
+
+class Tracker:
+    def __init__(
+        self,
+        limits: PlannerConfig,
+        rate_hz: float,
+        *,
+        jump_ticks: float = 5.0,
+        time_constant_s: float = 0.1,
+    ) -> None:
+        self.dt = check_rate(rate_hz)
+        if not math.isfinite(jump_ticks) or jump_ticks < 1.0:
+            raise ValueError(f"jump_ticks {jump_ticks!r} must be >= 1")
+        if not math.isfinite(time_constant_s) or time_constant_s <= 0:
+            raise ValueError(f"time_constant_s {time_constant_s!r} must be > 0")
+        self.jump_ticks = jump_ticks
+        self.gain = 1.0 / time_constant_s
+        self.v_max = np.asarray(limits.max_velocity) * TARGET_LIMIT_FRACTION
+        self.a_max = np.asarray(limits.max_acceleration) * TARGET_LIMIT_FRACTION
+        self.j_max = np.asarray(limits.max_jerk)
+        self._otg = ruckig.Ruckig(DOFS, self.dt)
+        self._state_in = make_input(limits)
+        self._state_in.synchronization = ruckig.Synchronization.Phase
+        self._state_in.minimum_duration = self.dt
+        self._rest_in = make_input(limits)
+        self._rest_in.synchronization = ruckig.Synchronization.Phase
+        self._rest_in.target_velocity = [0.0] * DOFS
+        self._rest_in.target_acceleration = [0.0] * DOFS
+        self._vel_in = make_input(limits)
+        self._vel_in.control_interface = ruckig.ControlInterface.Velocity
+        self._vel_in.synchronization = ruckig.Synchronization.No
+
+    def feasible(self, vel: Array, acc: Array) -> tuple[Array, Array]:
+        """Clip a target velocity and acceleration to a state Ruckig accepts.
+
+        Arriving with acceleration a means a velocity a²/2j away a moment
+        before or after, so |v| + a²/2j must stay within the velocity limit.
+        """
+        v = np.clip(vel, -self.v_max, self.v_max)
+        room = np.maximum(self.v_max - np.abs(v), 0.0)
+        a_lim = np.minimum(self.a_max, np.sqrt(2.0 * self.j_max * room))
+        a = np.clip(acc, -a_lim, a_lim)
+        return v, a
+
+    def rest(self, state: State, pose: Array) -> Step:
+        """Plan to stop at ``pose`` as fast as the limits allow."""
+        set_current(self._rest_in, state)
+        self._rest_in.target_position = [float(x) for x in pose]
+        traj = calculate(self._otg, self._rest_in, "tracking (stop)")
+        return Step(traj, "rest", traj.duration)
+
+    def step(self, state: State, target: State) -> Step:
+        """Plan this tick toward ``target`` (the state wanted one tick from now)."""
+        tv, ta = self.feasible(target[1], target[2])
+        inp = self._state_in
+        set_current(inp, state)
+        inp.target_position = [float(x) for x in target[0]]
+        inp.target_velocity = [float(x) for x in tv]
+        inp.target_acceleration = [float(x) for x in ta]
+        traj = calculate(self._otg, inp, "tracking")
+        if traj.duration <= self.jump_ticks * self.dt:
+            return Step(traj, "state", traj.duration)
+        planned = traj.duration
+        vc, _ = self.feasible(tv + self.gain * (target[0] - state[0]), np.zeros(DOFS))
+        vin = self._vel_in
+        set_current(vin, state)
+        vin.target_velocity = [float(x) for x in vc]
+        vin.target_acceleration = [0.0] * DOFS
+        return Step(calculate(self._otg, vin, "tracking (velocity)"), "velocity", planned)
