@@ -1,0 +1,343 @@
+"""The feed over real UDP sockets on 127.0.0.1, with a pymavlink sender on the other end."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import random
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+
+from hil.errors import InputError
+from hil.mavlink.config import MavlinkConfig
+from hil.mavlink.feed import MavlinkFeed, parse_connection, parse_source
+from hil.mavlink.frames import G0_M_S2, VehicleSample, gravity_specific_force
+from hil.mavlink.sender import MotionSender
+from hil.mavlink.signing import SignatureChecker, load_signing_key
+
+KEY = bytes(range(32))
+LEVEL = (0.0, 0.0, 0.0)
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 1000.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+@pytest.fixture
+def clock() -> FakeClock:
+    return FakeClock()
+
+
+def open_pair(clock: Callable[[], float], *, source: tuple[int, int | None] | None = None,
+              key: bytes | None = None, sender_key: bytes | None = None,
+              system_id: int = 1) -> tuple[MavlinkFeed, MotionSender]:
+    feed = MavlinkFeed("udpin:127.0.0.1:0", MavlinkConfig(), source=source, signing_key=key,
+                       clock=clock)
+    addr = feed.local_address
+    assert addr is not None and addr[0] == "127.0.0.1"
+    sender = MotionSender(f"udpout:127.0.0.1:{addr[1]}", system_id=system_id,
+                          signing_key=sender_key)
+    return feed, sender
+
+
+@pytest.fixture
+def pair(clock: FakeClock) -> Iterator[tuple[MavlinkFeed, MotionSender]]:
+    feed, sender = open_pair(clock)
+    yield feed, sender
+    sender.close()
+    feed.close()
+
+
+def pump(feed: MavlinkFeed, until: Callable[[], bool], timeout: float = 2.0) -> list[VehicleSample]:
+    """Poll until ``until()`` (loopback delivery is fast but not instantaneous)."""
+    samples: list[VehicleSample] = []
+    end = time.monotonic() + timeout
+    while True:
+        s = feed.poll()
+        if s is not None:
+            samples.append(s)
+        if until() or time.monotonic() > end:
+            return samples
+        time.sleep(0.002)
+
+
+def accepted(feed: MavlinkFeed, kind: str = "ATTITUDE") -> int:
+    return feed.accepted.get(kind, 0)
+
+
+def send_attitude(sender: MotionSender, t: float, roll: float = 0.05, **kw: object) -> None:
+    sender.send(sender.attitude(t, (roll, 0.0, 0.0), LEVEL), **kw)
+
+
+def test_locks_onto_the_first_heartbeating_vehicle(pair: tuple[MavlinkFeed, MotionSender]) -> None:
+    feed, sender = pair
+    send_attitude(sender, 1.0)
+    pump(feed, lambda: feed.drops["before_lock"] == 1)
+    assert feed.drops["before_lock"] == 1 and feed.source is None
+    # A ground station is not a vehicle.
+    sender.send(sender.mav.heartbeat_encode(6, 8, 0, 0, 4), system_id=200)
+    sender.heartbeat(system_id=3)
+    pump(feed, lambda: feed.source is not None)
+    assert feed.source == (3, 1)
+    send_attitude(sender, 1.1, system_id=3)
+    send_attitude(sender, 1.2, roll=0.9, system_id=7)
+    samples = pump(feed, lambda: feed.drops["other_source"] == 1)
+    pump(feed, lambda: accepted(feed) == 1)
+    assert accepted(feed) == 1 and feed.drops["other_source"] == 1
+    assert all(s.attitude_rad[0] == pytest.approx(0.05) for s in samples)
+    assert feed.summary()["source"] == [3, 1]
+
+
+def test_source_system_given_locks_its_heartbeating_component(clock: FakeClock) -> None:
+    feed, sender = open_pair(clock, source=(7, None))
+    with feed, sender:
+        sender.heartbeat(system_id=3)
+        sender.heartbeat(system_id=7)
+        pump(feed, lambda: feed.source is not None)
+        assert feed.source == (7, 1)
+
+
+def test_source_system_and_component_needs_no_heartbeat(clock: FakeClock) -> None:
+    feed, sender = open_pair(clock, source=(4, 1), system_id=4)
+    with feed, sender:
+        send_attitude(sender, 1.0)
+        pump(feed, lambda: accepted(feed) == 1)
+        assert accepted(feed) == 1 and feed.ok
+        sender.mav.srcComponent = 2
+        send_attitude(sender, 1.1)
+        pump(feed, lambda: feed.drops["other_source"] == 1)
+        assert feed.drops["other_source"] == 1
+
+
+def test_signing_drops_unsigned_wrongly_signed_and_replayed(clock: FakeClock) -> None:
+    feed, sender = open_pair(clock, key=KEY, sender_key=KEY)
+    with feed, sender:
+        assert feed.signing
+        sender.heartbeat()
+        pump(feed, lambda: feed.source is not None)
+        send_attitude(sender, 1.0)
+        pump(feed, lambda: accepted(feed) == 1)
+        send_attitude(sender, 1.1, roll=0.9, signed=False)
+        send_attitude(sender, 1.2, roll=0.9, key=bytes(32))
+        # A forged packet with a far-future timestamp must not lock out the genuine stream.
+        forged = sender.mav.signing.timestamp
+        sender.mav.signing.timestamp = forged + 10**12
+        send_attitude(sender, 1.3, roll=0.9, key=b"\x01" * 32)
+        sender.mav.signing.timestamp = forged
+        good = sender.pack(sender.attitude(1.4, (0.05, 0.0, 0.0), LEVEL))
+        sender.send_raw(good)
+        sender.send_raw(good)  # a replay
+        samples = pump(feed, lambda: feed.drops["stale_signature"] == 1 and accepted(feed) == 2)
+        assert feed.drops["unsigned"] == 1
+        assert feed.drops["bad_signature"] == 2
+        assert feed.drops["stale_signature"] == 1
+        assert accepted(feed) == 2
+        assert all(abs(s.attitude_rad[0]) < 0.1 for s in samples)
+
+
+def test_signing_on_and_an_unsigned_sender_locks_nothing(clock: FakeClock) -> None:
+    feed, sender = open_pair(clock, key=KEY)
+    with feed, sender:
+        sender.heartbeat()
+        send_attitude(sender, 1.0)
+        pump(feed, lambda: feed.drops["unsigned"] == 2)
+        assert feed.drops["unsigned"] == 2 and feed.source is None and not feed.ok
+
+
+def test_bad_input_is_dropped_by_reason_and_never_reaches_a_sample(
+    pair: tuple[MavlinkFeed, MotionSender],
+) -> None:
+    feed, sender = pair
+    sender.heartbeat()
+    pump(feed, lambda: feed.source is not None)
+    rng = random.Random(5)
+    faults = {
+        "garbage": "garbage",
+        "crc": "crc",
+        "nan": "nan",
+        "absurd_attitude": "absurd_attitude",
+        "absurd_accel": "absurd_accel",
+        "time_backwards": "time_backwards",
+        "other_system": "other_source",
+    }
+    samples: list[VehicleSample] = []
+    rounds = 5
+    for k in range(rounds):
+        t = 10.0 + k
+        sender.send_state(t, _state())
+        for fault in faults:
+            sender.send_fault(fault, t, rng)
+        want = k + 1
+        samples += pump(feed, lambda want=want: all(
+            feed.drops[r] >= want for r in faults.values()))
+    for reason in faults.values():
+        assert feed.drops[reason] == rounds, (reason, feed.drops)
+    assert accepted(feed) == rounds and accepted(feed, "HIGHRES_IMU") == rounds
+    assert samples
+    for s in samples:
+        assert all(math.isfinite(v) for v in (*s.attitude_rad, *s.specific_force_m_s2))
+        assert abs(s.attitude_rad[0]) < 0.1  # the other system's 0.3 rad never got in
+        assert s.specific_force_m_s2 == pytest.approx((0.1, 0.0, -G0_M_S2), abs=1e-5)
+    summary = feed.summary()
+    assert summary["drops_total"] == rounds * len(faults)
+
+
+def _state() -> object:
+    from hil.mavlink.sender import MotionState
+
+    return MotionState((0.02, 0.0, 0.0), LEVEL, (0.1, 0.0, -G0_M_S2), (0.0, 0.0, 0.0))
+
+
+def test_a_truncated_packet_does_not_eat_the_next_datagram(
+    pair: tuple[MavlinkFeed, MotionSender],
+) -> None:
+    feed, sender = pair
+    sender.heartbeat()
+    pump(feed, lambda: feed.source is not None)
+    # Junk ending in what looks like the start of a MAVLink 2 packet.
+    sender.send_raw(b"\x00\x11\x22\xfd\x1c\x00")
+    send_attitude(sender, 1.0)
+    pump(feed, lambda: accepted(feed) == 1)
+    assert accepted(feed) == 1
+    assert feed.drops["garbage"] >= 1
+
+
+def test_poll_drains_to_the_newest_sample(pair: tuple[MavlinkFeed, MotionSender]) -> None:
+    feed, sender = pair
+    sender.heartbeat()
+    pump(feed, lambda: feed.source is not None)
+    for k in range(200):
+        send_attitude(sender, 1.0 + k * 0.01, roll=k * 0.001)
+    time.sleep(0.1)
+    s = feed.poll()
+    assert s is not None and s.attitude_rad[0] == pytest.approx(0.199, abs=1e-6)
+    assert accepted(feed) == 200
+    assert feed.poll() is None  # nothing new
+
+
+def test_loss_and_recovery_and_a_sender_restart(
+    pair: tuple[MavlinkFeed, MotionSender], clock: FakeClock
+) -> None:
+    feed, sender = pair
+    sender.heartbeat()
+    send_attitude(sender, 50.0)
+    pump(feed, lambda: feed.ok)
+    assert feed.ok and not feed.lost and feed.events[-1][1] == "started"
+    clock.t += 0.4
+    assert feed.poll() is None and feed.ok
+    clock.t += 0.2  # 0.6 s without a sample: beyond loss_timeout_s = 0.5
+    feed.poll()
+    assert feed.lost and feed.loss_events == 1
+    # The vehicle restarted: its boot time counts from zero again, and that is fine.
+    send_attitude(sender, 0.5)
+    pump(feed, lambda: feed.ok)
+    assert feed.ok and feed.recoveries == 1 and feed.drops["time_backwards"] == 0
+    # While running, going backwards is refused.
+    send_attitude(sender, 0.2)
+    pump(feed, lambda: feed.drops["time_backwards"] == 1)
+    assert feed.drops["time_backwards"] == 1
+    events = [e["event"] for e in feed.summary()["events"]]
+    assert events == ["locked 1:1", "started", "lost", "recovered"]
+    assert feed.summary()["loss_events"] == 1 and feed.summary()["recoveries"] == 1
+
+
+def test_force_sources_fall_back_in_order(pair: tuple[MavlinkFeed, MotionSender],
+                                          clock: FakeClock) -> None:
+    feed, sender = pair
+    sender.heartbeat()
+    att = (0.1, 0.05, 0.0)
+    sender.send(sender.attitude(1.0, att, LEVEL))
+    (s,) = pump(feed, lambda: accepted(feed) == 1)[-1:]
+    assert s.force_source == "gravity"
+    assert s.specific_force_m_s2 == pytest.approx(gravity_specific_force(s.attitude_rad))
+    # Two LOCAL_POSITION_NED 0.1 s apart, accelerating north at 1 m/s².
+    sender.send(sender.mav.local_position_ned_encode(1000, 0, 0, 0, 10.0, 0, 0))
+    sender.send(sender.mav.local_position_ned_encode(1100, 1, 0, 0, 10.1, 0, 0))
+    sender.send(sender.attitude(1.1, att, LEVEL))
+    s = pump(feed, lambda: accepted(feed) == 2)[-1]
+    assert s.force_source == "LOCAL_POSITION_NED" and s.velocity_ned_m_s is not None
+    sender.send(sender.mav.scaled_imu_encode(1200, 0, 0, -1000, 0, 0, 0, 0, 0, 0))
+    sender.send(sender.attitude(1.2, att, LEVEL))
+    s = pump(feed, lambda: accepted(feed) == 3)[-1]
+    assert s.force_source == "SCALED_IMU"
+    assert s.specific_force_m_s2 == pytest.approx((0.0, 0.0, -G0_M_S2))
+    sender.send(sender.highres_imu(1.3, (0.2, 0.0, -9.7), LEVEL))
+    sender.send(sender.attitude(1.3, att, LEVEL))
+    s = pump(feed, lambda: accepted(feed) == 4)[-1]
+    assert s.force_source == "HIGHRES_IMU"
+    # A stale IMU (older than loss_timeout_s) gives way to the next source.
+    clock.t += 0.45
+    sender.send(sender.attitude(1.8, att, LEVEL))
+    pump(feed, lambda: accepted(feed) == 5)
+    clock.t += 0.1
+    sender.send(sender.attitude(1.9, att, LEVEL))
+    s = pump(feed, lambda: accepted(feed) == 6)[-1]
+    assert s.force_source == "gravity"
+
+
+def test_the_bridge_heartbeats_at_1_hz_as_a_signed_mavlink2_onboard_controller() -> None:
+    feed, sender = open_pair(time.monotonic, key=KEY, sender_key=KEY)
+    checker = SignatureChecker(KEY, time.time)
+    with feed, sender:
+        sender.heartbeat()
+        beats: list[tuple[float, object]] = []
+        end = time.monotonic() + 3.3
+        while time.monotonic() < end:
+            feed.poll()
+            beats += [(time.monotonic(), m) for m in sender.receive()
+                      if m.get_type() == "HEARTBEAT"]
+            time.sleep(0.01)
+        assert 3 <= len(beats) <= 4, len(beats)
+        gaps = [b[0] - a[0] for a, b in itertools.pairwise(beats)]
+        assert all(0.9 <= g <= 1.1 for g in gaps), gaps
+        for _, m in beats:
+            raw = bytes(m.get_msgbuf())  # type: ignore[attr-defined]
+            assert raw[0] == 0xFD  # MAVLink 2
+            assert checker.check(raw) is None
+            assert (m.get_srcSystem(), m.get_srcComponent()) == (250, 191)  # type: ignore[attr-defined]
+            assert m.autopilot == 8 and m.type == 18  # type: ignore[attr-defined]
+        assert feed.heartbeats_sent == len(beats)
+
+
+def test_connection_strings_sources_and_keys(tmp_path: Path) -> None:
+    assert parse_connection("udpin:127.0.0.1:14550") == ("udpin:127.0.0.1:14550", None)
+    assert parse_connection("tcp:127.0.0.1:5760") == ("tcp:127.0.0.1:5760", None)
+    assert parse_connection("/dev/ttyUSB0,921600") == ("/dev/ttyUSB0", 921600)
+    for bad in ("", "udpin:14550", "udpin:127.0.0.1:port", "udpin:127.0.0.1:70000",
+                "flight.tlog", "/dev/ttyUSB0,fast"):
+        with pytest.raises(InputError):
+            parse_connection(bad)
+    assert parse_source("1") == (1, None)
+    assert parse_source("1:191") == (1, 191)
+    for bad in ("0", "256", "1:0", "a:b", ""):
+        with pytest.raises(InputError):
+            parse_source(bad)
+    hexfile = tmp_path / "key.hex"
+    hexfile.write_text(KEY.hex() + "\n")
+    raw = tmp_path / "key.bin"
+    raw.write_bytes(KEY)
+    assert load_signing_key(hexfile) == KEY == load_signing_key(raw)
+    short = tmp_path / "short"
+    short.write_text("abcd")
+    for bad_path in (short, tmp_path / "missing"):
+        with pytest.raises(InputError):
+            load_signing_key(bad_path)
+    with pytest.raises(InputError):
+        MavlinkFeed("nowhere", MavlinkConfig(), clock=time.monotonic)
+
+
+def test_close_is_idempotent_and_a_closed_feed_refuses_to_poll(clock: FakeClock) -> None:
+    feed = MavlinkFeed("udpin:127.0.0.1:0", MavlinkConfig(), clock=clock)
+    addr = feed.local_address
+    assert addr is not None
+    feed.close()
+    feed.close()
+    with pytest.raises(InputError):
+        feed.poll()
