@@ -123,7 +123,7 @@ def build_spiral(
     end_pose = reference(params, c, params.duration_s)[0]
     stop = tracker.rest(state, end_pose)
     t_end = ticks / rate_hz
-    if stop.traj.duration > 0:
+    if stop.traj.duration > 1e-9:
         pieces.append(Piece(t_end, stop.traj.duration, stop.traj))
         t_end += stop.traj.duration
     seg = Segment(0.0, t_end, f"spiral r={params.radius_m * 1000:g} mm x{params.turns:g}",

@@ -50,7 +50,8 @@ class Follower:
 
     ``update`` advances one tick (``1/rate_hz``) and returns the commanded pose,
     velocity and acceleration for the end of that tick. ``jumps`` counts ticks
-    on which Ruckig's plan to the target state was a detour and was replaced;
+    on which Ruckig's one-tick plan to the target state was far longer than a
+    tick (a detour) and was replaced (``mode_counts`` says by what);
     ``clamped`` counts targets outside the workspace.
     """
 
@@ -80,6 +81,7 @@ class Follower:
         self.clamped = 0
         self.ticks = 0
         self.last_mode = "rest"
+        self.mode_counts: dict[str, int] = {}
         self._prev_pos: Array | None = None
         self._prev_vel: Array | None = None
 
@@ -115,9 +117,10 @@ class Follower:
             step = self.tracker.rest(here, reachable)
         else:
             step = self.tracker.step(here, (pos, vel, acc))
-            if step.mode == "velocity":
+            if step.mode != "state":
                 self.jumps += 1
         self.pose, self.vel, self.acc = state_at(step.traj, self.dt)
         self.last_mode = step.mode
+        self.mode_counts[step.mode] = self.mode_counts.get(step.mode, 0) + 1
         self.ticks += 1
         return self.state

@@ -30,12 +30,13 @@ Array = npt.NDArray[np.float64]
 
 # Targets are kept this far inside the limits so Ruckig never sees a boundary case.
 TARGET_LIMIT_FRACTION = 0.98
+HORIZON_TICKS = 3
 
 
 @dataclass(frozen=True)
 class Step:
     traj: ruckig.Trajectory  # valid from the present state; sample at one tick
-    mode: str  # "state", "velocity" (after a jump) or "rest" (stop at a pose)
+    mode: str  # "state", "horizon" or "velocity" (after a jump), "rest" (stop at a pose)
     planned_s: float  # the duration of the state plan (the jump detector's input)
 
 
@@ -69,6 +70,9 @@ class Tracker:
         self._vel_in = make_input(limits)
         self._vel_in.control_interface = ruckig.ControlInterface.Velocity
         self._vel_in.synchronization = ruckig.Synchronization.No
+        # Reaching the velocity target sooner would be extrapolated with its
+        # acceleration for the rest of the tick, past the velocity limit.
+        self._vel_in.minimum_duration = self.dt
 
     def feasible(self, vel: Array, acc: Array) -> tuple[Array, Array]:
         """Clip a target velocity and acceleration to a state Ruckig accepts.
@@ -94,6 +98,7 @@ class Tracker:
         tv, ta = self.feasible(target[1], target[2])
         inp = self._state_in
         set_current(inp, state)
+        inp.minimum_duration = self.dt
         inp.target_position = [float(x) for x in target[0]]
         inp.target_velocity = [float(x) for x in tv]
         inp.target_acceleration = [float(x) for x in ta]
@@ -101,9 +106,34 @@ class Tracker:
         if traj.duration <= self.jump_ticks * self.dt:
             return Step(traj, "state", traj.duration)
         planned = traj.duration
-        vc, _ = self.feasible(tv + self.gain * (target[0] - state[0]), np.zeros(DOFS))
+        # A small offset that cannot be closed within one tick often can be over a
+        # few: aim at the target's state extrapolated that far ahead.
+        h = (HORIZON_TICKS - 1) * self.dt
+        hp = target[0] + target[1] * h + 0.5 * target[2] * h * h
+        hv, ha = self.feasible(target[1] + target[2] * h, target[2])
+        inp.minimum_duration = HORIZON_TICKS * self.dt
+        inp.target_position = [float(x) for x in hp]
+        inp.target_velocity = [float(x) for x in hv]
+        inp.target_acceleration = [float(x) for x in ha]
+        traj = calculate(self._otg, inp, "tracking (horizon)")
+        if traj.duration <= (HORIZON_TICKS - 1 + self.jump_ticks) * self.dt:
+            return Step(traj, "horizon", planned)
+        # The target's own acceleration is fed forward so that, once the position
+        # error has closed, the velocity plan follows the target without lag.
+        # The target is for one tick ahead: compare it with where the present
+        # state would be then, or a steady lag of one tick remains.
+        coast = state[0] + state[1] * self.dt + 0.5 * state[2] * self.dt**2
+        vc, ac = self.feasible(tv + self.gain * (target[0] - coast), ta)
         vin = self._vel_in
         set_current(vin, state)
         vin.target_velocity = [float(x) for x in vc]
-        vin.target_acceleration = [0.0] * DOFS
-        return Step(calculate(self._otg, vin, "tracking (velocity)"), "velocity", planned)
+        vin.target_acceleration = [float(x) for x in ac]
+        traj = calculate(self._otg, vin, "tracking (velocity)")
+        # Ruckig's velocity interface does not enforce the velocity limit on the
+        # way; a state from which overshooting it is inevitable is refused, and
+        # the tick stops toward the target instead (the position interface does).
+        _, v1, a1 = traj.at_time(self.dt)
+        reach = np.abs(np.asarray(v1)) + np.square(a1) / (2.0 * self.j_max)
+        if (reach > self.v_max / TARGET_LIMIT_FRACTION).any():
+            return Step(self.rest(state, target[0]).traj, "rest", planned)
+        return Step(traj, "velocity", planned)

@@ -48,7 +48,7 @@ def test_single_coordinate_at_its_limit_stays_under_actuator_speed(
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), float("inf")])
 def test_limit_not_positive_is_refused_naming_the_key(config: Config, bad: float) -> None:
-    with pytest.raises(ConfigError, match="planner.max_linear_jerk_m_s3"):
+    with pytest.raises(ConfigError, match=r"planner\.max_linear_jerk_m_s3"):
         config.replace("planner", max_linear_jerk_m_s3=(1.0, bad, 1.0))
-    with pytest.raises(ConfigError, match="planner.max_leg_speed_m_s"):
+    with pytest.raises(ConfigError, match=r"planner\.max_leg_speed_m_s"):
         config.replace("planner", max_leg_speed_m_s=bad)

@@ -4,9 +4,9 @@ import math
 
 import numpy as np
 import pytest
-from traj_checks import assert_within_limits
 from hypothesis import assume, given, seed, settings
 from hypothesis import strategies as st
+from traj_checks import assert_within_limits
 
 from hil.config import Config
 from hil.errors import PlanningError
@@ -89,7 +89,7 @@ def test_plan_move_from_a_moving_state_stops_at_the_target(
     np.testing.assert_allclose(p0, start, atol=1e-12)
     np.testing.assert_allclose(v0, vel, atol=1e-12)
     np.testing.assert_allclose(a0, acc, atol=1e-12)
-    p, v, a = traj.end_state
+    p, v, _a = traj.end_state
     np.testing.assert_allclose(p, platform.neutral_pose, atol=1e-8)
     np.testing.assert_allclose(v, 0.0, atol=1e-8)
     h = 1e-3

@@ -1,0 +1,123 @@
+"""Planner figures for ``stewart-hil bench``: measured here, never asserted.
+
+* planning time per segment (random rest-to-rest moves, seeded),
+* sampling cost per tick (``sample``, ``sample_many``, ``Follower.update``),
+* the paper's method (leg lengths stepped linearly at 50 Hz) against this
+  planner on ``test2``: peak leg speed, acceleration and jerk by finite
+  differences of the commanded leg lengths at the same 50 Hz.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from hil.geometry import Platform
+from hil.kinematics import inverse_kinematics
+from trajectories.library import build, shipped_sequence
+from trajectories.paper_method import leg_rates, linear_leg_steps
+from trajectories.planner import plan_move
+from trajectories.streaming import Follower
+
+BENCH_SEED = 20240603
+
+
+def _percentiles_us(samples_ns: list[int]) -> dict[str, float]:
+    arr = np.asarray(samples_ns, dtype=np.float64) / 1000.0
+    return {
+        "p50": float(np.percentile(arr, 50)),
+        "p99": float(np.percentile(arr, 99)),
+        "max": float(arr.max()),
+        "n": int(arr.size),
+    }
+
+
+def _peaks(lengths: np.ndarray[Any, Any], rate_hz: float) -> dict[str, float]:
+    v, a, j = leg_rates(lengths, rate_hz)
+    return {
+        "peak_leg_speed_m_s": float(np.abs(v).max()),
+        "peak_leg_acceleration_m_s2": float(np.abs(a).max()),
+        "peak_leg_jerk_m_s3": float(np.abs(j).max()),
+    }
+
+
+def run_bench(
+    config: Any, platform: Platform, *, segments: int = 300, ticks: int = 2000,
+    rate_hz: float = 50.0,
+) -> dict[str, Any]:
+    limits = config.planner
+    rng = np.random.default_rng(BENCH_SEED)
+    neutral = platform.neutral_pose
+    span = np.array([0.03, 0.03, 0.03, 0.15, 0.15, 0.3])
+    zeros = np.zeros(6)
+
+    plan_ns: list[int] = []
+    timed_ns: list[int] = []
+    for _ in range(segments):
+        a = neutral + rng.uniform(-1, 1, 6) * span
+        b = neutral + rng.uniform(-1, 1, 6) * span
+        t0 = time.perf_counter_ns()
+        fastest = plan_move(a, zeros, zeros, b, limits, rate_hz=rate_hz)
+        plan_ns.append(time.perf_counter_ns() - t0)
+        t0 = time.perf_counter_ns()
+        plan_move(a, zeros, zeros, b, limits, rate_hz=rate_hz, duration_s=fastest.duration_s * 1.5)
+        timed_ns.append(time.perf_counter_ns() - t0)
+
+    build_ms = {}
+    for name in ("test2", "spiral"):
+        t0 = time.perf_counter_ns()
+        build(name, config, platform, rate_hz=rate_hz)
+        build_ms[name] = (time.perf_counter_ns() - t0) / 1e6
+
+    test2 = build("test2", config, platform, rate_hz=rate_hz)
+    times = [float(t) for t in rng.uniform(0.0, test2.duration_s, ticks)]
+    sample_ns = []
+    for t in times:
+        t0 = time.perf_counter_ns()
+        test2.sample(t)
+        sample_ns.append(time.perf_counter_ns() - t0)
+    t0 = time.perf_counter_ns()
+    test2.sample_many(np.asarray(times))
+    many_us = (time.perf_counter_ns() - t0) / 1000.0 / len(times)
+
+    follower = Follower(config, platform, rate_hz, neutral)
+    follow_ns = []
+    for k in range(ticks):
+        t = k / rate_hz
+        w = 2 * math.pi * 0.5
+        target = neutral + np.array([0.03 * math.cos(w * t) - 0.03, 0.03 * math.sin(w * t),
+                                     0.0, 0.0, 0.0, 0.1 * math.sin(w * t)])
+        t0 = time.perf_counter_ns()
+        follower.update(target)
+        follow_ns.append(time.perf_counter_ns() - t0)
+
+    # The paper's method and this planner on test2, both as 50 Hz leg commands.
+    paper_rate = 50.0
+    seq = shipped_sequence("test2", platform)
+    paper_legs = linear_leg_steps(platform, neutral, seq.segments, paper_rate)
+    planned = build("test2", config, platform, rate_hz=paper_rate)
+    planner_legs = inverse_kinematics(platform, planned.sample_many(planned.tick_times())[0])
+
+    return {
+        "planning_us_per_segment": {
+            "fastest": _percentiles_us(plan_ns),
+            "with_duration": _percentiles_us(timed_ns),
+        },
+        "build_ms": build_ms,
+        "sampling_us_per_tick": {
+            "sample": _percentiles_us(sample_ns),
+            "sample_many_mean": many_us,
+        },
+        "follower_us_per_tick": {
+            **_percentiles_us(follow_ns),
+            "jumps": follower.jumps,
+            "modes": dict(follower.mode_counts),
+        },
+        "test2_paper_vs_planner_50hz": {
+            "paper_linear_legs": _peaks(paper_legs, paper_rate),
+            "ruckig_planner": _peaks(planner_legs, paper_rate),
+        },
+    }
