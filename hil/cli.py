@@ -21,6 +21,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "fk": ("fk", "forward kinematics: the pose for six leg lengths"),
     "sizing": ("sizing", "the paper's actuator sizing beside the Jacobian statics"),
     "bench": ("bench", "benchmarks: print a table and write JSON"),
+    "run": ("run", "run a trajectory through the whole chain on a backend"),
+    "plot": ("plot", "PNG plots of a run directory"),
+    "demo": ("demo", "the main job: the paper's tests and the spiral through the full chain"),
     "check": ("check", "pre-flight a trajectory: workspace margins or the first violation"),
 }
 
@@ -63,8 +66,11 @@ def _chosen(argv: Sequence[str]) -> str | None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args_in = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser(_chosen(args_in))
-    args = parser.parse_args(args_in)
+    try:
+        parser = build_parser(_chosen(args_in))
+        args = parser.parse_args(args_in)
+    except SystemExit as exc:  # argparse's own exit: usage errors and --help
+        return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_USAGE
     try:
         code: int = args._run(args)
     except StewartError as exc:

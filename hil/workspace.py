@@ -7,6 +7,7 @@ leg, quantity, value, limit and margin. A margin < 0 is a violation.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -155,3 +156,42 @@ def require_reachable(platform: Platform, poses: object) -> WorkspaceReport:
         v = first[0]
         raise WorkspaceError(f"pose {v.index}: {v.describe()}")
     return report
+
+
+def first_violation_one(platform: Platform, pose: list[float]) -> Violation | None:
+    """The first violation of one pose (same order and values as :func:`violations`), or None.
+
+    The per-tick guard's path: the same checks as :func:`evaluate` without the
+    batch machinery, ~4× cheaper for a single pose.
+    """
+    q = np.asarray(pose, dtype=np.float64)
+    r = rotation_matrices(q[None, 3:], platform.euler)[0]
+    rp = platform.plat @ r.T  # (6, 3): R·P_i
+    p = q[:3] + np.array([0.0, 0.0, platform.home_height_m])
+    legs = p + rp - platform.base
+    length = np.sqrt((legs * legs).sum(axis=1))
+    stroke = length - platform.home_leg_m
+    u = legs / length[:, None]
+    axis = platform.home_axis
+    base_cone = np.degrees(np.arccos(np.clip((u * axis).sum(axis=1), -1.0, 1.0)))
+    plat_cone = np.degrees(np.arccos(np.clip(((u @ r) * axis).sum(axis=1), -1.0, 1.0)))
+    jac = np.concatenate([u, np.cross(rp, u) / platform.char_length_m], axis=1)
+    sv = np.linalg.svd(jac, compute_uv=False)
+    cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
+    base_lim = float(np.degrees(platform.base_cone_rad))
+    plat_lim = float(np.degrees(platform.platform_cone_rad))
+    checks: list[tuple[str, np.ndarray, np.ndarray, float]] = [
+        ("stroke_min", stroke, stroke + STROKE_TOLERANCE_M, 0.0),
+        ("stroke_max", stroke, platform.stroke_m + STROKE_TOLERANCE_M - stroke, platform.stroke_m),
+        ("base_cone", base_cone, base_lim - base_cone, base_lim),
+        ("platform_cone", plat_cone, plat_lim - plat_cone, plat_lim),
+    ]
+    for qty, value, margin, limit in checks:
+        bad = np.flatnonzero(margin < 0)
+        if bad.size:
+            leg = int(bad[0])
+            return Violation(0, leg + 1, qty, float(value[leg]), limit, float(margin[leg]), _UNITS[qty])
+    if not platform.max_condition - cond >= 0:
+        return Violation(0, None, "condition", cond, platform.max_condition,
+                         platform.max_condition - cond, "")
+    return None

@@ -75,6 +75,12 @@ class Backend(abc.ABC):
         """Backend-specific figures for summary.json (bus load, saturation...)."""
         return {}
 
+    def latency_s(self, period_s: float) -> float:
+        """How far measured positions trail the command (tracking error is taken against
+        the command this long ago). One tick by default: a drive latches a setpoint at
+        one tick and reports the motion it caused at the next."""
+        return period_s
+
     def __enter__(self) -> Backend:
         self.connect()
         return self

@@ -67,6 +67,5 @@ def test_sizing_shows_the_corrections(capsys: pytest.CaptureFixture[str]) -> Non
 
 
 def test_unknown_command_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
-    with pytest.raises(SystemExit) as exc:
-        main(["fly"])
-    assert exc.value.code == EXIT_USAGE
+    assert main(["fly"]) == EXIT_USAGE
+    assert "invalid choice" in capsys.readouterr().err

@@ -1,0 +1,90 @@
+"""``mirror``: feedback follows the setpoints through a first-order, speed-limited actuator.
+
+For tests and dry runs: no hardware, no physics, but the legs lag and
+saturate as a real servo would, so tracking error and latency are not zero.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from hil.backends.base import Backend, BackendOptions, Feedback, Setpoint
+from hil.config import Config
+from hil.errors import BackendError
+from hil.geometry import Platform
+
+SUBSTEP_S = 0.001
+
+
+class MirrorBackend(Backend):
+    name = "mirror"
+
+    def __init__(self, config: Config, platform: Platform, options: BackendOptions) -> None:
+        act = config.actuator
+        self._tau = act.time_constant_s
+        self._vmax = act.max_speed_m_s
+        self._stroke = act.stroke_m
+        start = options.get("start_stroke_m")
+        self._x = [float(v) for v in start] if start is not None else [0.0] * 6
+        self._target = list(self._x)
+        self._t = 0.0
+        self._state = "closed"
+        self._writes = 0
+
+    def connect(self) -> None:
+        if self._state != "closed":
+            raise BackendError(f"mirror: connect in state {self._state}")
+        self._state = "connected"
+
+    def enable(self) -> Feedback:
+        if self._state != "connected":
+            raise BackendError(f"mirror: enable in state {self._state}")
+        self._state = "enabled"
+        self._target = list(self._x)
+        return self._feedback()
+
+    def _advance(self, t_s: float) -> None:
+        dt_total = t_s - self._t
+        if dt_total <= 0:
+            return
+        n = max(1, math.ceil(dt_total / SUBSTEP_S - 1e-9))
+        dt = dt_total / n
+        for _ in range(n):
+            for i in range(6):
+                v = (self._target[i] - self._x[i]) / self._tau
+                v = max(-self._vmax, min(self._vmax, v))
+                x = self._x[i] + v * dt
+                # Overshoot cannot happen in a first-order lag; clamp to the target and the stops.
+                if (self._target[i] - self._x[i]) * (self._target[i] - x) < 0:
+                    x = self._target[i]
+                self._x[i] = min(self._stroke, max(0.0, x))
+        self._t = t_s
+
+    def write(self, setpoint: Setpoint) -> None:
+        if self._state != "enabled":
+            raise BackendError(f"mirror: write in state {self._state}")
+        # The previous target acted until now; the new one acts from now on.
+        self._advance(setpoint.t_s)
+        self._target = list(setpoint.stroke_m)
+        self._writes += 1
+
+    def read(self) -> Feedback:
+        return self._feedback()
+
+    def _feedback(self) -> Feedback:
+        return Feedback(self._t, tuple(self._x), None, None, ("enabled",) * 6
+                        if self._state == "enabled" else (self._state,) * 6)
+
+    def disable(self) -> None:
+        if self._state == "enabled":
+            self._state = "connected"
+
+    def close(self) -> None:
+        self._state = "closed"
+
+    def latency_s(self, period_s: float) -> float:
+        return period_s + self._tau
+
+    def summary(self) -> dict[str, Any]:
+        return {"writes": self._writes}

@@ -1,0 +1,19 @@
+"""``stewart-hil plot DIR``: PNG plots of a run's telemetry."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from hil.errors import EXIT_OK
+from hil.plots import plot_run
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("dir", help="a run's --out directory (telemetry.csv, summary.json)")
+
+
+def run(args: argparse.Namespace) -> int:
+    for path in plot_run(Path(args.dir)):
+        print(f"wrote {path}")
+    return EXIT_OK

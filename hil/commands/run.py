@@ -1,0 +1,74 @@
+"""``stewart-hil run``: pre-flight, then a trajectory through the whole chain on a backend."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from hil.backends import create_backend
+from hil.clock import make_clock
+from hil.commands.common import config_and_platform
+from hil.commands.runcommon import Progress, add_backend_arguments, backend_options, format_summary
+from hil.config import Config
+from hil.geometry import Platform
+from hil.motion import PlannedMotion, plan_run
+from hil.runloop import Runner, RunResult
+from hil.stopflag import StopFlag, stop_on_signals
+from trajectories import library, preflight
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("trajectory", help=f"one of {', '.join(library.NAMES)}, or a sequence .toml")
+    p.add_argument("--dof", type=int, choices=[3, 6], default=6, help="3: rotations only")
+    p.add_argument("--no-park", action="store_true", help="stay at the trajectory's end pose")
+    add_backend_arguments(p)
+
+
+def run_trajectory(
+    name: str,
+    config: Config,
+    platform: Platform,
+    args: argparse.Namespace,
+    out_dir: Path | None,
+    *,
+    label: str | None = None,
+) -> RunResult:
+    rate = args.rate or config.scheduler.rate_hz
+    traj = library.build(name, config, platform, dof=args.dof, rate_hz=rate)
+    preflight.require_ok(traj, platform, rate)  # before anything is even connected
+
+    def source(start: np.ndarray) -> PlannedMotion:
+        motion = plan_run(traj, config, platform, start, rate_hz=rate,
+                          park=not getattr(args, "no_park", False))
+        for ph in motion.phases:
+            preflight.require_ok(ph.trajectory, platform, rate)
+        return motion
+
+    backend = create_backend(args.backend, config, platform,
+                             backend_options(args, str(out_dir) if out_dir else None))
+    progress = Progress(label or name, getattr(args, "quiet", False))
+    flag = StopFlag()
+    with stop_on_signals(flag):
+        runner = Runner(config, platform, backend, make_clock(args.clock), source, rate_hz=rate,
+                        out_dir=out_dir, stop=flag, progress=progress, clock_name=args.clock)
+        result = runner.run()
+    progress.done()
+    result.summary["trajectory"] = name
+    if out_dir is not None:
+        import json
+
+        (out_dir / "summary.json").write_text(json.dumps(result.summary, indent=2) + "\n")
+    return result
+
+
+def run(args: argparse.Namespace) -> int:
+    config, platform = config_and_platform(args)
+    out_dir = Path(args.out) if args.out else None
+    result = run_trajectory(args.trajectory, config, platform, args, out_dir)
+    print(f"{args.trajectory} on {args.backend} ({args.clock} clock):")
+    print("\n".join(format_summary(result.summary)))
+    if out_dir is not None:
+        print(f"wrote {out_dir / 'telemetry.csv'} and {out_dir / 'summary.json'}")
+    return result.exit_code

@@ -1,0 +1,110 @@
+"""What ``run``, ``demo`` and ``follow`` share: backend options, progress, the summary table."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from typing import Any
+
+from hil.backends import REGISTRY
+
+SUMMARY_ROWS: tuple[tuple[str, str, str], ...] = (
+    ("ticks", "ticks", "{:d}"),
+    ("duration_s", "duration", "{:.2f} s"),
+    ("rate_hz", "rate", "{:g} Hz"),
+    ("late_p99_ms", "late p99", "{:.3f} ms"),
+    ("late_max_ms", "late max", "{:.3f} ms"),
+    ("overruns", "overruns", "{:d}"),
+    ("max_err_mm", "max error", "{:.3f} mm"),
+    ("max_err_deg", "max error", "{:.3f}°"),
+    ("limit_violations", "limit violations", "{:d}"),
+    ("peak_leg_speed_m_s", "peak leg speed", "{:.3f} m/s"),
+    ("peak_leg_force_n", "peak leg force", "{:.1f} N"),
+    ("peak_leg_force_model_n", "peak force (model)", "{:.1f} N"),
+)
+
+
+def add_backend_arguments(p: argparse.ArgumentParser, default_backend: str = "mirror") -> None:
+    p.add_argument("--backend", choices=list(REGISTRY), default=default_backend,
+                   help=f"what moves the legs (default {default_backend})")
+    p.add_argument("--rate", type=float, metavar="HZ", help="tick rate (default: [scheduler] rate_hz)")
+    p.add_argument("--clock", choices=["wall", "sim"], default="wall",
+                   help="wall: real time; sim: stepped, faster than real time, same results")
+    p.add_argument("--out", metavar="DIR", help="write telemetry.csv and summary.json here")
+    g = p.add_argument_group("can backend")
+    g.add_argument("--interface", help="python-can interface (default: [can] interface)")
+    g.add_argument("--channel", help="python-can channel")
+    g.add_argument("--bitrate", type=int, help="bit/s")
+    g.add_argument("--can-log", metavar="FILE", help="record all CAN traffic (.asc, .blf, .log)")
+    g.add_argument("--drives", choices=["inprocess", "external"], default=None,
+                   help="inprocess: start six virtual drives on the bus (default for virtual)")
+    g.add_argument("--twin", action="store_true", help="the virtual drives' plant is the twin")
+    s = p.add_argument_group("sim backend")
+    s.add_argument("--gui", action="store_true", help="open PyBullet's window")
+    s.add_argument("--snapshot", action="store_true", help="write a PNG of the twin at the end")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+
+
+def backend_options(args: argparse.Namespace, out_dir: str | None) -> dict[str, Any]:
+    opts: dict[str, Any] = {}
+    for key in ("interface", "channel", "bitrate", "can_log", "drives"):
+        v = getattr(args, key, None)
+        if v is not None:
+            opts[key] = v
+    if getattr(args, "twin", False):
+        opts["twin"] = True
+    if getattr(args, "gui", False):
+        opts["gui"] = True
+    if getattr(args, "snapshot", False) and out_dir:
+        opts["snapshot_dir"] = out_dir
+    opts["clock"] = args.clock
+    return opts
+
+
+class Progress:
+    """A status line on a terminal (≤ 5 updates/s); every 25 % otherwise."""
+
+    def __init__(self, label: str, quiet: bool = False) -> None:
+        self.label = label
+        self.quiet = quiet
+        self.tty = sys.stderr.isatty()
+        self._last = 0.0
+        self._quarter = -1
+
+    def __call__(self, t_s: float, total_s: float | None, phase: str) -> None:
+        if self.quiet:
+            return
+        if self.tty:
+            now = time.monotonic()
+            if now - self._last < 0.2:
+                return
+            self._last = now
+            total = f"/{total_s:6.1f}" if total_s else ""
+            frac = t_s / total_s if total_s else 0.0
+            bar = ("#" * int(20 * frac)).ljust(20) if total_s else ""
+            sys.stderr.write(f"\r{self.label:>10} [{bar}] t={t_s:6.1f}{total} s  {phase:<8}")
+            sys.stderr.flush()
+        elif total_s:
+            q = int(4 * t_s / total_s)
+            if q > self._quarter:
+                self._quarter = q
+                print(f"{self.label}: {min(100, 25 * q)} % (t = {t_s:.1f} s, {phase})",
+                      file=sys.stderr, flush=True)
+
+    def done(self) -> None:
+        if self.tty and not self.quiet:
+            sys.stderr.write("\n")
+
+
+def format_summary(summary: dict[str, Any]) -> list[str]:
+    lines = []
+    for key, label, fmt in SUMMARY_ROWS:
+        v = summary.get(key)
+        text = "n/a" if v is None else fmt.format(v)
+        lines.append(f"  {label:<20} {text}")
+    for f in summary.get("faults", []):
+        lines.append(f"  fault: {f}")
+    for e in summary.get("events", []):
+        lines.append(f"  event: {e}")
+    return lines

@@ -1,0 +1,129 @@
+"""PNG plots of a run directory: pose, legs, tracking error, lateness, PWM."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from hil.errors import InputError
+from hil.telemetry import LEGS, POSE
+
+Array = npt.NDArray[np.float64]
+
+
+def read_telemetry(path: Path) -> dict[str, Array]:
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as exc:
+        raise InputError(f"cannot read {path}: {exc.strerror}") from None
+    if len(rows) < 2:
+        raise InputError(f"{path}: no telemetry rows")
+    head = rows[0]
+    cols: dict[str, Array] = {}
+    for j, name in enumerate(head):
+        vals = []
+        for r in rows[1:]:
+            cell = r[j] if j < len(r) else ""
+            try:
+                vals.append(float(cell) if cell != "" else np.nan)
+            except ValueError:
+                vals.append(np.nan)
+        cols[name] = np.asarray(vals)
+    cols["_phase"] = np.asarray([r[head.index("phase")] for r in rows[1:]]) if "phase" in head \
+        else np.asarray([])
+    return cols
+
+
+def plot_run(run_dir: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    data = read_telemetry(run_dir / "telemetry.csv")
+    summary_path = run_dir / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    title = f"{summary.get('trajectory', run_dir.name)} on {summary.get('backend', '?')}"
+    t = data["t_s"]
+    written: list[Path] = []
+
+    def save(fig: object, name: str) -> None:
+        path = run_dir / name
+        fig.savefig(path, dpi=100)  # type: ignore[attr-defined]
+        plt.close(fig)  # type: ignore[arg-type]
+        written.append(path)
+
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for k, p in enumerate(POSE[:3]):
+        axes[0].plot(t, data[f"cmd_{p}"] * 1000, label=f"cmd {p[0]}", color=f"C{k}")
+        axes[0].plot(t, data[f"meas_{p}"] * 1000, "--", color=f"C{k}", lw=1)
+    axes[0].set_ylabel("translation (mm)")
+    for k, p in enumerate(POSE[3:]):
+        axes[1].plot(t, np.degrees(data[f"cmd_{p}"]), label=f"cmd {p.split('_')[0]}", color=f"C{k}")
+        axes[1].plot(t, np.degrees(data[f"meas_{p}"]), "--", color=f"C{k}", lw=1)
+    axes[1].set_ylabel("rotation (°)")
+    axes[1].set_xlabel("t (s)")
+    for ax in axes:
+        ax.legend(fontsize=8, ncol=3)
+        ax.grid(alpha=0.3)
+    axes[0].set_title(f"{title}: pose, commanded (solid) and measured by FK (dashed)")
+    fig.tight_layout()
+    save(fig, "pose.png")
+
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    for i in LEGS:
+        ax.plot(t, data[f"cmd_leg{i}_m"] * 1000, color=f"C{i - 1}", label=f"leg {i}")
+        ax.plot(t, data[f"meas_leg{i}_m"] * 1000, "--", color=f"C{i - 1}", lw=1)
+    ax.set_ylabel("leg length (mm)")
+    ax.set_xlabel("t (s)")
+    ax.set_title(f"{title}: legs, commanded (solid) and measured (dashed)")
+    ax.legend(fontsize=8, ncol=6)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    save(fig, "legs.png")
+
+    lag = float(summary.get("tracking_latency_s", 0.0))
+    fig, ax = plt.subplots(figsize=(9, 4))
+    err = np.zeros_like(t)
+    for p in POSE[:3]:
+        ref = np.interp(t - lag, t, data[f"cmd_{p}"])
+        err += (data[f"meas_{p}"] - ref) ** 2
+    ax.plot(t, np.sqrt(err) * 1000, label="position error (mm)")
+    ang = np.zeros_like(t)
+    for p in POSE[3:]:
+        ref = np.interp(t - lag, t, data[f"cmd_{p}"])
+        ang = np.maximum(ang, np.abs(np.degrees(data[f"meas_{p}"] - ref)))
+    ax.plot(t, ang, label="largest angle error (°)")
+    ax.set_xlabel("t (s)")
+    ax.set_title(f"{title}: tracking error against the command {lag * 1000:.0f} ms earlier")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    save(fig, "error.png")
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    late = data["late_ms"]
+    ax.hist(late[np.isfinite(late)], bins=50)
+    ax.set_xlabel("lateness (ms)")
+    ax.set_ylabel("ticks")
+    ax.set_yscale("log")
+    ax.set_title(f"{title}: tick lateness ({summary.get('clock', '?')} clock)")
+    fig.tight_layout()
+    save(fig, "lateness.png")
+
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for i in LEGS:
+        ax.plot(t, data[f"pwm{i}_us"], label=f"leg {i}")
+    ax.set_ylabel("PWM pulse width (µs)")
+    ax.set_xlabel("t (s)")
+    ax.set_title(f"{title}: servo pulse widths (50 Hz frames)")
+    ax.legend(fontsize=8, ncol=6)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    save(fig, "pwm.png")
+    return written

@@ -1,0 +1,324 @@
+"""The run loop: each tick, target → IK → guard → backend write → read → FK → telemetry.
+
+Everything is passed in: the config, the platform, the backend (not yet
+connected), the clock, the motion source and the stop flag. The loop never
+exits the process; it returns a :class:`RunResult` with the summary and the
+exit code the CLI uses.
+
+Safe state: a stop request, a guard refusal or a planning problem mid-run
+turns into a jerk-limited return home, then disable. A backend fault (a drive
+in fault, a lost node) is answered by the backend's own quick stop; the loop
+then disables, closes and reports the node, the code and its meaning. A
+second stop request disables at once.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hil.backends.base import Backend, Feedback, Setpoint
+from hil.clock import Clock
+from hil.config import Config
+from hil.errors import (
+    EXIT_FAULT,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    DriveFault,
+    StewartError,
+)
+from hil.geometry import Platform
+from hil.guard import Guard, GuardViolation
+from hil.kinematics import forward_kinematics_result, ik_one
+from hil.motion import MotionSource, PlannedMotion, plan_return
+from hil.pwm import pulses_us
+from hil.scheduler import Scheduler
+from hil.statics import MassModel, inverse_dynamics
+from hil.stopflag import StopFlag
+from hil.telemetry import TelemetryWriter, TrackingError
+
+log = logging.getLogger("stewart_hil.run")
+
+# Leg speed by a forward difference of IK along the command velocity (s).
+_SPEED_DT = 1e-4
+_DYN_CHUNK = 500
+
+
+@dataclass
+class RunResult:
+    summary: dict[str, Any]
+    exit_code: int
+    out_dir: Path | None = None
+
+
+@dataclass
+class _Peaks:
+    leg_speed: float = 0.0
+    meas_leg_speed: float = 0.0
+    force: float | None = None
+    saturated_ticks: int = 0
+    fk_failures: int = 0
+    limit_violations: int = 0
+    model_force: float = 0.0
+    model_power: float = 0.0
+    dyn_rows: list[tuple[list[float], list[float], list[float]]] = field(default_factory=list)
+
+
+class Runner:
+    def __init__(
+        self,
+        config: Config,
+        platform: Platform,
+        backend: Backend,
+        clock: Clock,
+        source_factory: Callable[[np.ndarray], MotionSource],
+        *,
+        rate_hz: float | None = None,
+        out_dir: Path | None = None,
+        stop: StopFlag | None = None,
+        progress: Callable[[float, float | None, str], None] | None = None,
+        clock_name: str = "",
+        on_tick: Callable[[int, float], None] | None = None,
+    ) -> None:
+        self.config = config
+        self.platform = platform
+        self.backend = backend
+        self.clock = clock
+        self.source_factory = source_factory
+        self.rate_hz = rate_hz or config.scheduler.rate_hz
+        self.out_dir = out_dir
+        self.stop = stop or StopFlag()
+        self.progress = progress
+        self.clock_name = clock_name
+        self.on_tick = on_tick  # test hook: called before each tick's work (e.g. inject a stall)
+        self.guard = Guard(platform)
+        self.mass = MassModel.from_config(config)
+        self.faults: list[str] = []
+        self.events: list[str] = []
+        self._peaks = _Peaks()
+
+    # -- one tick -------------------------------------------------------------------------
+    def _command(self, t_s: float, pose: list[float], vel: list[float]) -> Setpoint:
+        lengths = ik_one(self.platform, pose)
+        ahead = ik_one(self.platform, [p + v * _SPEED_DT for p, v in zip(pose, vel, strict=True)])
+        home = self.platform.home_leg_m
+        stroke = [lengths[i] - float(home[i]) for i in range(6)]
+        speed = [(ahead[i] - lengths[i]) / _SPEED_DT for i in range(6)]
+        self.guard.check(t_s, pose, stroke)
+        return Setpoint(t_s, tuple(stroke), tuple(speed),
+                        pulses_us(stroke, self.config.pwm, self.config.actuator))
+
+    def _count_sent(self, sp: Setpoint) -> None:
+        # An independent count of what actually went down, against the bare stroke limits.
+        top = self.platform.stroke_m + 1e-9
+        if any(not (-1e-9 <= s <= top) for s in sp.stroke_m):
+            self._peaks.limit_violations += 1
+
+    def _feedback_stats(self, fb: Feedback, prev: Feedback | None, period: float) -> None:
+        pk = self._peaks
+        if prev is not None and fb.t_s > prev.t_s:
+            dt = fb.t_s - prev.t_s
+            pk.meas_leg_speed = max(pk.meas_leg_speed, max(
+                abs(a - b) / dt for a, b in zip(fb.stroke_m, prev.stroke_m, strict=True)))
+        if fb.forces_n is not None:
+            known = [abs(f) for f in fb.forces_n if f is not None]
+            if known:
+                pk.force = max(pk.force or 0.0, max(known))
+                if max(known) >= 0.99 * self.config.actuator.max_force_n:
+                    pk.saturated_ticks += 1
+
+    def _model_dynamics(self, flush: bool = False) -> None:
+        rows = self._peaks.dyn_rows
+        if not rows or (len(rows) < _DYN_CHUNK and not flush):
+            return
+        q = np.array([r[0] for r in rows])
+        qd = np.array([r[1] for r in rows])
+        qdd = np.array([r[2] for r in rows])
+        res = inverse_dynamics(self.platform, self.mass, q, qd, qdd)
+        self._peaks.model_force = max(self._peaks.model_force, float(res.peak_force_n.max()))
+        self._peaks.model_power = max(self._peaks.model_power, float(res.peak_power_w.max()))
+        rows.clear()
+
+    # -- the run ----------------------------------------------------------------------------
+    def run(self) -> RunResult:
+        period = 1.0 / self.rate_hz
+        sched = Scheduler(self.clock, self.rate_hz, max_skip=self.config.scheduler.max_skip,
+                          warn_interval_s=self.config.scheduler.warn_interval_s, warn=log.warning)
+        telemetry = TelemetryWriter(self.out_dir / "telemetry.csv" if self.out_dir else None)
+        track = TrackingError(self.backend.latency_s(period))
+        exit_code = EXIT_OK
+        stopped_by: str | None = None
+        source: MotionSource | None = None
+        ticks = 0
+        t_end = 0.0
+        try:
+            self.backend.connect()
+            fb = self.backend.enable()
+            start_pose = self._measured_pose(fb, None)
+            if start_pose is None:
+                raise StewartError("the measured legs at enable give no pose (FK did not converge)")
+            source = self.source_factory(start_pose)
+            meas_guess: np.ndarray | None = start_pose
+            state = (start_pose, np.zeros(6), np.zeros(6))
+            prev_fb: Feedback | None = fb
+            stopping = False
+            while True:
+                if self.on_tick is not None:
+                    self.on_tick(ticks, t_end)
+                if self.stop.immediate:
+                    stopped_by = stopped_by or self.stop.reason
+                    self.events.append(f"immediate disable ({self.stop.reason})")
+                    break
+                if self.stop.requested and not stopping:
+                    stopped_by = self.stop.reason
+                    self.events.append(f"{stopped_by}: controlled return home")
+                    ret = self._return_from(state, t_end + period)
+                    if ret is None:
+                        self.events.append("no return path inside the workspace: immediate disable")
+                        break
+                    source = ret
+                    stopping = True
+                tick = sched.wait()
+                t = tick.t_s
+                try:
+                    pose, vel, acc = source.sample(t)
+                    sp = self._command(t, [float(v) for v in pose], [float(v) for v in vel])
+                except GuardViolation as exc:
+                    self.faults.append(str(exc))
+                    if stopping:
+                        self.events.append("guard refused the return path: immediate disable")
+                        break
+                    # Going on would be going further out: stop at the last pose sent, then home.
+                    stopped_by = "guard"
+                    ret = self._return_from(state, t, moving=False)
+                    if ret is None:
+                        self.events.append("no return path inside the workspace: immediate disable")
+                        break
+                    source = ret
+                    stopping = True
+                    pose, vel, acc = source.sample(t)
+                    sp = self._command(t, [float(v) for v in pose], [float(v) for v in vel])
+                state = (np.asarray(pose), np.asarray(vel), np.asarray(acc))
+                self._count_sent(sp)
+                self.backend.write(sp)
+                fb = self.backend.read()
+                meas = self._measured_pose(fb, meas_guess)
+                if meas is not None:
+                    meas_guess = meas
+                self._feedback_stats(fb, prev_fb, period)
+                prev_fb = fb
+                pk = self._peaks
+                pk.leg_speed = max(pk.leg_speed, max(abs(v) for v in sp.velocity_m_s))
+                pk.dyn_rows.append((list(pose), list(vel), list(acc)))
+                self._model_dynamics()
+                cmd = [float(v) for v in pose]
+                track.add(t, cmd, None if meas is None else [float(v) for v in meas])
+                self._write_row(telemetry, tick, source.phase(t), cmd, sp, fb, meas)
+                ticks += 1
+                t_end = t
+                if self.progress is not None:
+                    self.progress(t, getattr(source, "duration_s", None), source.phase(t))
+                if source.finished(t):
+                    break
+        except DriveFault as exc:
+            self.faults.append(str(exc))
+            exit_code = EXIT_FAULT
+        except StewartError as exc:
+            self.faults.append(str(exc))
+            exit_code = exc.exit_code if ticks == 0 else EXIT_FAULT
+        finally:
+            self._shutdown()
+            telemetry.close()
+        if exit_code == EXIT_OK and self.faults:
+            exit_code = EXIT_FAULT
+        if exit_code == EXIT_OK and stopped_by is not None:
+            exit_code = EXIT_INTERRUPTED
+        self._model_dynamics(flush=True)
+        summary = self._summary(sched, track, ticks, t_end, stopped_by, exit_code)
+        if self.out_dir is not None:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        return RunResult(summary, exit_code, self.out_dir)
+
+    def _return_from(self, state: tuple[np.ndarray, np.ndarray, np.ndarray], t_s: float,
+                     *, moving: bool = True) -> PlannedMotion | None:
+        """The return home from ``state``; if slowing down from its motion would leave the
+        workspace, hold the last pose (a hard stop, within the limits) and return from rest."""
+        if moving:
+            plan = plan_return(state, self.config, self.platform, t_s, self.rate_hz)
+            if plan is not None:
+                return plan
+            self.events.append("return from motion would leave the workspace: holding, then returning")
+        pose = state[0]
+        return plan_return((pose, np.zeros(6), np.zeros(6)), self.config, self.platform, t_s,
+                           self.rate_hz)
+
+    def _measured_pose(self, fb: Feedback, guess: np.ndarray | None) -> np.ndarray | None:
+        lengths = [s + float(h) for s, h in zip(fb.stroke_m, self.platform.home_leg_m, strict=True)]
+        if any(not math.isfinite(v) or v <= 0 for v in lengths):
+            self._peaks.fk_failures += 1
+            return None
+        res = forward_kinematics_result(self.platform, lengths, guess)
+        if not res.converged:
+            self._peaks.fk_failures += 1
+            return None
+        return res.pose
+
+    def _write_row(self, telemetry: TelemetryWriter, tick: Any, phase: str, cmd: list[float],
+                   sp: Setpoint, fb: Feedback, meas: np.ndarray | None) -> None:
+        home = self.platform.home_leg_m
+        cmd_legs = [s + float(h) for s, h in zip(sp.stroke_m, home, strict=True)]
+        meas_legs = [s + float(h) for s, h in zip(fb.stroke_m, home, strict=True)]
+        mp = [math.nan] * 6 if meas is None else [float(v) for v in meas]
+        forces = list(fb.forces_n) if fb.forces_n is not None else [None] * 6
+        body = list(fb.pose) if fb.pose is not None else [None] * 6
+        telemetry.write([
+            tick.t_s, *cmd, *cmd_legs, *sp.pulse_us, *meas_legs, *mp, tick.late_s * 1000.0,
+            phase, tick.skipped, *sp.stroke_m, *sp.velocity_m_s, *forces, *body,
+        ])
+
+    def _shutdown(self) -> None:
+        for step in (self.backend.disable, self.backend.close):
+            try:
+                step()
+            except StewartError as exc:
+                self.faults.append(f"during shutdown: {exc}")
+
+    def _summary(self, sched: Scheduler, track: TrackingError, ticks: int, t_end: float,
+                 stopped_by: str | None, exit_code: int) -> dict[str, Any]:
+        pk = self._peaks
+        out: dict[str, Any] = {
+            "ticks": ticks,
+            **sched.summary(),
+            "duration_s": t_end,
+            "max_err_mm": track.max_mm,
+            "max_err_deg": track.max_deg,
+            "max_err_unaligned_mm": track.max_raw_mm,
+            "tracking_latency_s": track.latency_s,
+            "limit_violations": pk.limit_violations,
+            "guard_checks": self.guard.checked,
+            "guard_refusals": self.guard.refused,
+            "peak_leg_speed_m_s": pk.leg_speed,
+            "peak_meas_leg_speed_m_s": pk.meas_leg_speed,
+            "peak_leg_force_n": pk.force,
+            "peak_leg_force_model_n": pk.model_force,
+            "peak_leg_power_model_w": pk.model_power,
+            "force_limit_n": self.config.actuator.max_force_n,
+            "force_saturated_ticks": pk.saturated_ticks,
+            "fk_failures": pk.fk_failures,
+            "faults": list(self.faults),
+            "events": list(self.events),
+            "stopped_by": stopped_by,
+            "exit_code": exit_code,
+            "backend": self.backend.name,
+            "clock": self.clock_name,
+        }
+        out["backend_summary"] = self.backend.summary()
+        return out

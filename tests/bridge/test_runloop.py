@@ -1,0 +1,202 @@
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hil.backends import create_backend
+from hil.backends.base import Backend, BackendOptions, Feedback, Setpoint
+from hil.clock import SteppedClock
+from hil.config import Config
+from hil.errors import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, DriveFault, InputError
+from hil.geometry import Platform
+from hil.kinematics import inverse_kinematics
+from hil.motion import PlannedMotion, plan_run
+from hil.runloop import Runner
+from hil.stopflag import StopFlag
+from hil.telemetry import COLUMNS
+from trajectories import library
+
+REQUIRED = (
+    ["t_s"] + [f"cmd_{p}" for p in ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")]
+    + [f"cmd_leg{i}_m" for i in range(1, 7)] + [f"pwm{i}_us" for i in range(1, 7)]
+    + [f"meas_leg{i}_m" for i in range(1, 7)]
+    + [f"meas_{p}" for p in ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")] + ["late_ms"]
+)
+SUMMARY_KEYS = ("ticks", "rate_hz", "duration_s", "overruns", "late_p50_ms", "late_p99_ms",
+                "late_max_ms", "max_err_mm", "max_err_deg", "limit_violations",
+                "peak_leg_speed_m_s", "peak_leg_force_n", "faults", "backend")
+
+
+def _runner(config: Config, platform: Platform, name: str, out: Path | None, **kw: object) -> Runner:
+    traj = library.build(name, config, platform)
+
+    def source(start: np.ndarray) -> PlannedMotion:
+        return plan_run(traj, config, platform, start, rate_hz=50.0)
+
+    backend = kw.pop("backend", None) or create_backend("mirror", config, platform)
+    return Runner(config, platform, backend, SteppedClock(), source, out_dir=out,  # type: ignore[arg-type]
+                  clock_name="sim", **kw)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("name", ["test1-fit", "test2", "spiral"])
+def test_full_chain_on_mirror(config: Config, platform: Platform, tmp_path: Path, name: str) -> None:
+    result = _runner(config, platform, name, tmp_path).run()
+    s = result.summary
+    assert result.exit_code == EXIT_OK, s["faults"]
+    for key in SUMMARY_KEYS:
+        assert key in s
+    assert s["limit_violations"] == 0 and s["faults"] == []
+    assert s["backend"] == "mirror" and s["rate_hz"] == 50.0
+    assert s["max_err_mm"] < 2.0 and s["max_err_deg"] < 0.5
+    assert 0 < s["peak_leg_speed_m_s"] <= config.actuator.max_speed_m_s
+    assert s["peak_leg_force_n"] is None  # the mirror measures no force
+    assert s["peak_leg_force_model_n"] > 50
+    with (tmp_path / "telemetry.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0]) == list(COLUMNS)
+    assert set(REQUIRED) <= set(rows[0])
+    assert len(rows) == s["ticks"]
+    # every commanded leg is the IK of the commanded pose, and inside the stroke
+    for r in rows[:: max(1, len(rows) // 50)]:
+        pose = [float(r[c]) for c in REQUIRED[1:7]]
+        legs = [float(r[f"cmd_leg{i}_m"]) for i in range(1, 7)]
+        assert np.allclose(inverse_kinematics(platform, pose)[0], legs, atol=1e-8)
+        strokes = np.array(legs) - platform.home_leg_m
+        assert (strokes >= -1e-9).all() and (strokes <= platform.stroke_m + 1e-9).all()
+        pulses = [float(r[f"pwm{i}_us"]) for i in range(1, 7)]
+        assert np.allclose(pulses, 1000 + 1000 * strokes / platform.stroke_m, atol=1e-6)
+    # starts and ends at home, at rest
+    for r in (rows[0], rows[-1]):
+        assert max(abs(float(r[c])) for c in REQUIRED[1:7]) < 1e-9
+    saved = json.loads((tmp_path / "summary.json").read_text())
+    assert saved["ticks"] == s["ticks"]
+
+
+def test_stepped_runs_are_identical(config: Config, platform: Platform, tmp_path: Path) -> None:
+    a = _runner(config, platform, "test2", tmp_path / "a").run()
+    b = _runner(config, platform, "test2", tmp_path / "b").run()
+    assert (tmp_path / "a/telemetry.csv").read_bytes() == (tmp_path / "b/telemetry.csv").read_bytes()
+    assert a.summary["max_err_mm"] == b.summary["max_err_mm"]
+
+
+def test_stop_request_returns_home_then_disables(config: Config, platform: Platform,
+                                                 tmp_path: Path) -> None:
+    flag = StopFlag()
+
+    def hook(k: int, t: float) -> None:
+        if k == 200:  # 4 s in: the platform is up and yawing
+            flag.request("SIGINT")
+
+    result = _runner(config, platform, "test2", tmp_path, stop=flag, on_tick=hook).run()
+    assert result.exit_code == EXIT_INTERRUPTED
+    s = result.summary
+    assert s["stopped_by"] == "SIGINT"
+    assert any("controlled return home" in e for e in s["events"])
+    rows = list(csv.DictReader((tmp_path / "telemetry.csv").open()))
+    assert rows[-1]["phase"] == "return"
+    assert float(rows[-1]["t_s"]) < 12.0  # it did not finish the trajectory
+    assert max(abs(float(rows[-1][f"cmd_stroke{i}_m"])) for i in range(1, 7)) < 1e-9
+    assert s["limit_violations"] == 0
+
+
+def test_second_stop_disables_at_once(config: Config, platform: Platform) -> None:
+    flag = StopFlag()
+
+    def hook(k: int, t: float) -> None:
+        if k in (150, 160):
+            flag.request("SIGTERM")
+
+    result = _runner(config, platform, "test2", None, stop=flag, on_tick=hook).run()
+    assert result.exit_code == EXIT_INTERRUPTED
+    assert result.summary["ticks"] == 160
+    assert any("immediate disable" in e for e in result.summary["events"])
+
+
+class _Recorder(Backend):
+    """The mirror, recording everything sent, optionally failing at a given write."""
+
+    name = "recorder"
+
+    def __init__(self, config: Config, platform: Platform, fail_at: int | None = None) -> None:
+        self.inner = create_backend("mirror", config, platform)
+        self.sent: list[Setpoint] = []
+        self.fail_at = fail_at
+        self.calls: list[str] = []
+
+    def connect(self) -> None:
+        self.calls.append("connect")
+        self.inner.connect()
+
+    def enable(self) -> Feedback:
+        self.calls.append("enable")
+        return self.inner.enable()
+
+    def write(self, setpoint: Setpoint) -> None:
+        if self.fail_at is not None and len(self.sent) == self.fail_at:
+            raise DriveFault(3, 0x8611, "following error")
+        self.sent.append(setpoint)
+        self.inner.write(setpoint)
+
+    def read(self) -> Feedback:
+        return self.inner.read()
+
+    def disable(self) -> None:
+        self.calls.append("disable")
+        self.inner.disable()
+
+    def close(self) -> None:
+        self.calls.append("close")
+        self.inner.close()
+
+
+def test_guard_stops_a_bad_trajectory_before_it_is_sent(config: Config, platform: Platform,
+                                                         tmp_path: Path) -> None:
+    # test1 taken literally overruns leg 3; run it without its pre-flight check.
+    rec = _Recorder(config, platform)
+    result = _runner(config, platform, "test1", tmp_path, backend=rec).run()
+    assert result.exit_code == EXIT_FAULT
+    s = result.summary
+    assert s["stopped_by"] == "guard"
+    assert "leg 3 stroke_max" in s["faults"][0] and "nothing sent" in s["faults"][0]
+    assert s["limit_violations"] == 0 and s["guard_refusals"] == 1
+    top = platform.stroke_m
+    assert all(-1e-9 <= x <= top + 1e-9 for sp in rec.sent for x in sp.stroke_m)
+    assert max(abs(x) for x in rec.sent[-1].stroke_m) < 1e-9  # returned home
+    assert rec.calls[-2:] == ["disable", "close"]
+
+
+def test_backend_fault_ends_with_node_code_meaning(config: Config, platform: Platform) -> None:
+    rec = _Recorder(config, platform, fail_at=100)
+    result = _runner(config, platform, "test2", None, backend=rec).run()
+    assert result.exit_code == EXIT_FAULT
+    assert result.summary["faults"] == ["node 3: fault 0x8611 (following error)"]
+    assert rec.calls[-2:] == ["disable", "close"]
+
+
+def test_mirror_lags_and_is_speed_limited(config: Config, platform: Platform) -> None:
+    b = create_backend("mirror", config, platform)
+    b.connect()
+    fb = b.enable()
+    assert fb.stroke_m == (0.0,) * 6
+    b.write(Setpoint(0.0, (0.1,) * 6, (0.0,) * 6, (1500.0,) * 6))
+    b.write(Setpoint(0.5, (0.1,) * 6, (0.0,) * 6, (1500.0,) * 6))
+    x = b.read().stroke_m[0]
+    assert x == pytest.approx(0.05, abs=1e-3)  # 0.1 m/s for 0.5 s
+    b.write(Setpoint(2.0, (0.1,) * 6, (0.0,) * 6, (1500.0,) * 6))
+    assert b.read().stroke_m[0] == pytest.approx(0.1, abs=1e-9)
+    b.close()
+    b.close()  # safe twice
+
+
+def test_unknown_backend(config: Config, platform: Platform) -> None:
+    with pytest.raises(InputError, match="unknown backend 'nope'; allowed: mirror, sim, can"):
+        create_backend("nope", config, platform)
+
+
+def test_backend_options_are_a_dict() -> None:
+    o = BackendOptions({"a": 1})
+    assert o.get_str("a") == "1" and o.get_str("b") is None
+    assert math.isnan(float("nan"))
