@@ -12,7 +12,7 @@ Structure (docs/mavlink.md has the block diagram and references):
   The third order is what brings the platform back to neutral under sustained
   acceleration (a second-order one would hold an offset a/ωn²).
 * Rotational channel: body rate scaled, limited, mapped to Euler rates with the
-  platform's attitude, high-passed s²/(s² + 2ζω s + ω²) and integrated, i.e.
+  platform's attitude (and limited again), high-passed s²/(s² + 2ζω s + ω²) and integrated, i.e.
   the angle is s/(s² + 2ζω s + ω²) of the Euler rate: a sustained rate (a steady
   turn) washes out to neutral as well.
 * Tilt coordination: surge and sway specific force, scaled, low-passed (second
@@ -214,8 +214,14 @@ class Washout:
             acc[:3] = -a0 * self._xt[:, 0] - a1 * self._xt[:, 1] - a2 * self._xt[:, 2] + a
 
         lim = cfg.rotational_limit_rad_s
-        euler_rate = body_rates_to_euler_rates(self._angles, np.clip(w * cfg.rotational_scale,
-                                                                     -lim, lim))
+        # Clipped before the Euler-rate map (so it sees bounded numbers) and after
+        # it (so the map's gain off level cannot push the excursion past the
+        # limit's bound: |angle| ≤ limit × ℓ1 norm of the filter).
+        euler_rate = np.clip(
+            body_rates_to_euler_rates(self._angles, np.clip(w * cfg.rotational_scale, -lim, lim)),
+            -lim,
+            lim,
+        )
         ad, bd = self._rot.discrete(dt_s)
         self._xr = self._xr @ ad.T + np.outer(euler_rate, bd)
         wr, zr = cfg.rotational_hp_omega_rad_s, cfg.rotational_hp_zeta

@@ -210,10 +210,10 @@ def test_output_is_finite_and_bounded_for_any_finite_input(
             assert np.all(np.isfinite(out.pose)) and np.all(np.isfinite(out.vel))
             assert np.all(np.isfinite(out.acc))
             assert np.all(np.abs(out.pose[:3] - np.array(NEUTRAL[:3])) <= bound * (1 + 1e-9))
-            # Rotation: the limited rate through s/(s+ω)² (ℓ1 norm 2/(eω) for ζ = 1)
-            # with the Euler-rate map's gain (< 2 here), plus the tilt cap.
-            rot = 2 * cfg.rotational_limit_rad_s * 2 / (math.e * cfg.rotational_hp_omega_rad_s)
-            assert np.all(np.abs(out.pose[3:]) <= rot + math.radians(cfg.tilt_max_deg))
+            # Rotation: the limited Euler rate through s/(s+ω)², whose ℓ1 norm is
+            # 2/(eω) for ζ = 1, plus the tilt cap.
+            rot = cfg.rotational_limit_rad_s * 2 / (math.e * cfg.rotational_hp_omega_rad_s)
+            assert np.all(np.abs(out.pose[3:]) <= (rot + math.radians(cfg.tilt_max_deg)) * (1 + 1e-9))
 
 
 def test_translation_bound_is_a_platform_sized_number() -> None:
