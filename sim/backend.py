@@ -1,0 +1,220 @@
+"""``SimBackend``: the twin behind the backend seam, in lockstep with command time.
+
+Each ``write`` records the tick's absolute strokes in the shaper and advances
+the physics to the tick's time; ``read`` reports what the twin measured there.
+The physics never runs ahead of command time, so whether the run loop paces
+the ticks in real time or as fast as it can (``--clock sim``), simulated time
+is command time (to within one physics step, without drift).
+
+Options (``BackendOptions``): ``gui`` (bool, PyBullet's window; needs a
+display), ``snapshot_dir`` (str: PNG pictures at enable and disable),
+``physics_hz`` (float, overrides ``[sim] physics_hz``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hil.backends.base import Backend, BackendOptions, Feedback, Setpoint
+from hil.config import Config
+from hil.errors import BackendError
+from hil.geometry import Platform
+from hil.kinematics import ik_one
+from sim.shaping import CommandShaper
+from sim.twin import Twin
+
+log = logging.getLogger(__name__)
+
+
+_TRUE = ("1", "true", "yes", "on")
+_FALSE = ("0", "false", "no", "off", "")
+
+
+def _flag(value: Any, key: str) -> bool:
+    if value is None:
+        return False
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, str) and value.lower() in _TRUE + _FALSE:
+        return value.lower() in _TRUE
+    raise BackendError(f"sim option {key}={value!r}: must be true or false")
+
+
+class SimBackend(Backend):
+    """The PyBullet twin as a backend (registry name ``sim``)."""
+
+    name = "sim"
+
+    def __init__(self, config: Config, platform: Platform, options: BackendOptions) -> None:
+        self.config = config
+        self.platform = platform
+        self.gui = _flag(options.get("gui"), "gui")
+        snap = options.get_str("snapshot_dir")
+        self.snapshot_dir = Path(snap) if snap else None
+        hz = options.get("physics_hz")
+        try:
+            self.physics_hz = float(hz) if hz is not None else float(config.sim.physics_hz)
+        except (TypeError, ValueError):
+            raise BackendError(f"sim option physics_hz={hz!r}: must be a number (Hz)") from None
+        self.period_s = 1.0 / config.scheduler.rate_hz
+        self.twin: Twin | None = None
+        self.shaper: CommandShaper | None = None
+        self._enabled = False
+        self._offset_s: float | None = None  # command time minus physics time
+        self._wall_s = 0.0
+        self._reads = 0
+        self._max_gap_m = 0.0
+        self._gap_warnings = 0
+        self._max_closure_m = 0.0
+        self._sat_seen = np.zeros(6, dtype=np.int64)
+        self._snapshots: list[str] = []
+        self._final: dict[str, Any] | None = None
+
+    # -- lifecycle --------------------------------------------------------------
+
+    def connect(self) -> None:
+        if self.twin is not None:
+            return
+        try:
+            self.twin = Twin(self.config, self.platform, physics_hz=self.physics_hz, gui=self.gui)
+        except BackendError:
+            raise
+        except Exception as exc:  # pybullet raises plain errors for a failed load
+            raise BackendError(f"sim: cannot build the twin: {exc}") from exc
+
+    def _need_twin(self) -> Twin:
+        if self.twin is None:
+            raise BackendError("sim: not connected")
+        return self.twin
+
+    def enable(self) -> Feedback:
+        twin = self._need_twin()
+        # The actuators hold where they are; the shaper starts there at rest.
+        here = twin.strokes_m()
+        twin.set_targets(here)
+        self.shaper = CommandShaper(self.period_s, self.config.sim.interpolation, here)
+        self._offset_s = None
+        self._enabled = True
+        self._snapshot("start")
+        return self.read()
+
+    def write(self, setpoint: Setpoint) -> None:
+        twin = self._need_twin()
+        if not self._enabled or self.shaper is None:
+            raise BackendError("sim: write before enable")
+        stroke = np.asarray(setpoint.stroke_m, dtype=np.float64)
+        if stroke.shape != (6,) or not np.isfinite(stroke).all():
+            raise BackendError(f"sim: setpoint needs six finite strokes, got {setpoint.stroke_m!r}")
+        if not math.isfinite(setpoint.t_s):
+            raise BackendError(f"sim: setpoint time {setpoint.t_s!r} is not finite")
+        if self._offset_s is None:
+            self._offset_s = setpoint.t_s - twin.time_s
+        self.shaper.add(setpoint.t_s, stroke)
+        shaper, offset = self.shaper, self._offset_s
+        t0 = time.perf_counter()
+        twin.advance_to(setpoint.t_s - offset, lambda t: shaper.evaluate(t + offset))
+        self._wall_s += time.perf_counter() - t0
+
+    def read(self) -> Feedback:
+        twin = self._need_twin()
+        strokes = twin.strokes_m()
+        forces = twin.forces_n()
+        known = twin.forces_known()
+        new_sat = twin.saturation_steps - self._sat_seen
+        for leg in np.flatnonzero((new_sat > 0) & (self._sat_seen == 0)):
+            log.warning("sim: leg %d saturated at %.0f N", leg + 1, twin.max_force_n)
+        self._sat_seen = twin.saturation_steps.copy()
+        status = tuple(
+            "saturated" if new_sat[i] > 0 else ("at_stop" if not known[i] else "ok")
+            for i in range(6)
+        )
+        pose = twin.platform_pose()
+        gap = twin.constraint_gap_m()
+        self._max_gap_m = max(self._max_gap_m, gap)
+        if gap > self.config.sim.gap_warn_m:
+            if self._gap_warnings == 0:
+                log.warning("sim: constraint gap %.4f mm exceeds the warning level", gap * 1e3)
+            self._gap_warnings += 1
+        # The body's pose through the kinematics must give back the joints' lengths:
+        # the twin checks the kinematics rather than assuming them.
+        lengths = ik_one(self.platform, [float(v) for v in pose])
+        closure = float(np.max(np.abs(np.asarray(lengths) - (self.platform.home_leg_m + strokes))))
+        self._max_closure_m = max(self._max_closure_m, closure)
+        tracking = float(np.max(np.abs(strokes - twin.goals_m())))
+        self._reads += 1
+        offset = self._offset_s if self._offset_s is not None else 0.0
+        return Feedback(
+            t_s=twin.time_s + offset,
+            stroke_m=tuple(float(v) for v in strokes),
+            forces_n=tuple(float(forces[i]) if known[i] else None for i in range(6)),
+            pose=tuple(float(v) for v in pose),
+            status=status,
+            extra={
+                "constraint_gap_m": gap,
+                "tracking_error_m": tracking,
+                "kinematic_closure_m": closure,
+                "saturated_legs": float(int((new_sat > 0).sum())),
+                "physics_time_s": twin.time_s,
+            },
+        )
+
+    def disable(self) -> None:
+        if self.twin is None or not self._enabled:
+            self._enabled = False
+            return
+        # Lead screws are self-locking: the legs stay where they are.
+        self.twin.set_targets(self.twin.strokes_m())
+        self._snapshot("end")
+        self._enabled = False
+
+    def close(self) -> None:
+        twin, self.twin = self.twin, None
+        self._enabled = False
+        if twin is not None:
+            self._final = self._summary_of(twin)
+            twin.close()
+
+    # -- reporting ----------------------------------------------------------------
+
+    def _snapshot(self, tag: str) -> None:
+        if self.snapshot_dir is None or self.twin is None:
+            return
+        path = self.snapshot_dir / f"twin_{tag}.png"
+        try:
+            self.twin.snapshot(path)
+        except OSError as exc:
+            raise BackendError(f"sim: cannot write snapshot {path}: {exc.strerror}") from None
+        self._snapshots.append(str(path))
+
+    def _summary_of(self, twin: Twin) -> dict[str, Any]:
+        sat = twin.saturation_steps
+        sim_s = twin.time_s
+        return {
+            "backend": "sim",
+            "physics_hz": twin.physics_hz,
+            "interpolation": self.config.sim.interpolation,
+            "shaping_latency_s": self.shaper.latency_s if self.shaper else None,
+            "physics_steps": twin.steps,
+            "sim_time_s": sim_s,
+            "physics_wall_s": self._wall_s,
+            "real_time_factor": sim_s / self._wall_s if self._wall_s > 0 else None,
+            "max_constraint_gap_m": self._max_gap_m,
+            "gap_warnings": self._gap_warnings,
+            "max_kinematic_closure_m": self._max_closure_m,
+            "max_tracking_error_m": [float(v) for v in twin.max_tracking_error_m],
+            "saturation_steps": [int(v) for v in sat],
+            "saturation_s": [float(v) * twin.dt_s for v in sat],
+            "saturated": bool((sat > 0).any()),
+            "snapshots": list(self._snapshots),
+        }
+
+    def summary(self) -> dict[str, Any]:
+        if self.twin is not None:
+            return self._summary_of(self.twin)
+        return dict(self._final) if self._final is not None else {"backend": "sim"}

@@ -1,0 +1,19 @@
+"""Fixtures for the twin's tests."""
+
+from __future__ import annotations
+
+import pytest
+from sim_helpers import legged_config
+
+from hil.config import Config
+from hil.geometry import Platform
+
+
+@pytest.fixture(scope="session")
+def leg_config() -> Config:
+    return legged_config()
+
+
+@pytest.fixture(scope="session")
+def leg_platform(leg_config: Config) -> Platform:
+    return Platform.from_config(leg_config)
