@@ -48,7 +48,7 @@ log = logging.getLogger("stewart_hil.run")
 
 # Leg speed by a forward difference of IK along the command velocity (s).
 _SPEED_DT = 1e-4
-_DYN_CHUNK = 500
+_DYN_CHUNK = 50
 
 
 @dataclass
@@ -135,16 +135,29 @@ class Runner:
                     pk.saturated_ticks += 1
 
     def _model_dynamics(self, flush: bool = False) -> None:
+        """Model forces of commands that were not planned ahead (live sources), in chunks."""
         rows = self._peaks.dyn_rows
         if not rows or (len(rows) < _DYN_CHUNK and not flush):
             return
-        q = np.array([r[0] for r in rows])
-        qd = np.array([r[1] for r in rows])
-        qdd = np.array([r[2] for r in rows])
+        self._add_dynamics(np.array([r[0] for r in rows]), np.array([r[1] for r in rows]),
+                           np.array([r[2] for r in rows]))
+        rows.clear()
+
+    def _add_dynamics(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> None:
         res = inverse_dynamics(self.platform, self.mass, q, qd, qdd)
         self._peaks.model_force = max(self._peaks.model_force, float(res.peak_force_n.max()))
         self._peaks.model_power = max(self._peaks.model_power, float(res.peak_power_w.max()))
-        rows.clear()
+
+    def _plan_dynamics(self, source: MotionSource) -> bool:
+        """A planned source's model forces, at the tick rate, before it moves: the per-tick
+        path then carries no dynamics work (a batch would stall a 1 kHz tick)."""
+        trajs = getattr(source, "trajectories", None)
+        if trajs is None:
+            return False
+        for traj in trajs():
+            times = np.arange(0.0, traj.duration_s + 1e-9, 1.0 / self.rate_hz)
+            self._add_dynamics(*traj.sample_many(times))
+        return True
 
     # -- the run ----------------------------------------------------------------------------
     def run(self) -> RunResult:
@@ -165,6 +178,7 @@ class Runner:
             if start_pose is None:
                 raise StewartError("the measured legs at enable give no pose (FK did not converge)")
             source = self.source_factory(start_pose)
+            planned = self._plan_dynamics(source)
             meas_guess: np.ndarray | None = start_pose
             state = (start_pose, np.zeros(6), np.zeros(6))
             prev_fb: Feedback | None = fb
@@ -184,6 +198,7 @@ class Runner:
                         self.events.append("no return path inside the workspace: immediate disable")
                         break
                     source = ret
+                    planned = self._plan_dynamics(source)
                     stopping = True
                 tick = sched.wait()
                 t = tick.t_s
@@ -202,6 +217,7 @@ class Runner:
                         self.events.append("no return path inside the workspace: immediate disable")
                         break
                     source = ret
+                    planned = self._plan_dynamics(source)
                     stopping = True
                     pose, vel, acc = source.sample(t)
                     sp = self._command(t, [float(v) for v in pose], [float(v) for v in vel])
@@ -216,8 +232,9 @@ class Runner:
                 prev_fb = fb
                 pk = self._peaks
                 pk.leg_speed = max(pk.leg_speed, max(abs(v) for v in sp.velocity_m_s))
-                pk.dyn_rows.append((list(pose), list(vel), list(acc)))
-                self._model_dynamics()
+                if not planned:
+                    pk.dyn_rows.append((list(pose), list(vel), list(acc)))
+                    self._model_dynamics()
                 cmd = [float(v) for v in pose]
                 track.add(t, cmd, None if meas is None else [float(v) for v in meas])
                 self._write_row(telemetry, tick, source.phase(t), cmd, sp, fb, meas)

@@ -175,7 +175,12 @@ def first_violation_one(platform: Platform, pose: list[float]) -> Violation | No
     axis = platform.home_axis
     base_cone = np.degrees(np.arccos(np.clip((u * axis).sum(axis=1), -1.0, 1.0)))
     plat_cone = np.degrees(np.arccos(np.clip(((u @ r) * axis).sum(axis=1), -1.0, 1.0)))
-    jac = np.concatenate([u, np.cross(rp, u) / platform.char_length_m], axis=1)
+    # (R·P_i) × u_i written out: np.cross costs ~50 µs for six rows.
+    jac = np.empty((6, 6))
+    jac[:, :3] = u
+    jac[:, 3] = (rp[:, 1] * u[:, 2] - rp[:, 2] * u[:, 1]) / platform.char_length_m
+    jac[:, 4] = (rp[:, 2] * u[:, 0] - rp[:, 0] * u[:, 2]) / platform.char_length_m
+    jac[:, 5] = (rp[:, 0] * u[:, 1] - rp[:, 1] * u[:, 0]) / platform.char_length_m
     sv = np.linalg.svd(jac, compute_uv=False)
     cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
     base_lim = float(np.degrees(platform.base_cone_rad))

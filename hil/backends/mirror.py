@@ -14,8 +14,6 @@ from hil.config import Config
 from hil.errors import BackendError
 from hil.geometry import Platform
 
-SUBSTEP_S = 0.001
-
 
 class MirrorBackend(Backend):
     name = "mirror"
@@ -45,20 +43,33 @@ class MirrorBackend(Backend):
         return self._feedback()
 
     def _advance(self, t_s: float) -> None:
-        dt_total = t_s - self._t
-        if dt_total <= 0:
+        """Integrate ẋ = clamp((target − x)/τ, ±vmax) exactly from the last time to ``t_s``.
+
+        Far from the target the actuator runs at its top speed; within vmax·τ it
+        closes exponentially. Both pieces have closed forms, so no substeps.
+        """
+        dt = t_s - self._t
+        if dt <= 0:
             return
-        n = max(1, math.ceil(dt_total / SUBSTEP_S - 1e-9))
-        dt = dt_total / n
-        for _ in range(n):
-            for i in range(6):
-                v = (self._target[i] - self._x[i]) / self._tau
-                v = max(-self._vmax, min(self._vmax, v))
-                x = self._x[i] + v * dt
-                # Overshoot cannot happen in a first-order lag; clamp to the target and the stops.
-                if (self._target[i] - self._x[i]) * (self._target[i] - x) < 0:
-                    x = self._target[i]
-                self._x[i] = min(self._stroke, max(0.0, x))
+        tau, vmax = self._tau, self._vmax
+        band = vmax * tau
+        for i in range(6):
+            e = self._target[i] - self._x[i]
+            sign = 1.0 if e >= 0 else -1.0
+            mag = abs(e)
+            left = dt
+            if mag > band:
+                t_lin = (mag - band) / vmax
+                if left <= t_lin:
+                    mag -= vmax * left
+                    left = 0.0
+                else:
+                    mag = band
+                    left -= t_lin
+            if left > 0:
+                mag *= math.exp(-left / tau)
+            x = self._target[i] - sign * mag
+            self._x[i] = min(self._stroke, max(0.0, x))
         self._t = t_s
 
     def write(self, setpoint: Setpoint) -> None:
