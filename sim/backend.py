@@ -26,7 +26,7 @@ from hil.config import Config
 from hil.errors import BackendError
 from hil.geometry import Platform
 from hil.kinematics import ik_one
-from sim.shaping import CommandShaper
+from sim.shaping import LATENCY_PERIODS, CommandShaper
 from sim.twin import Twin
 
 log = logging.getLogger(__name__)
@@ -118,7 +118,7 @@ class SimBackend(Backend):
         self.shaper.add(setpoint.t_s, stroke)
         shaper, offset = self.shaper, self._offset_s
         t0 = time.perf_counter()
-        twin.advance_to(setpoint.t_s - offset, lambda t: shaper.evaluate(t + offset))
+        twin.advance_to(setpoint.t_s - offset, lambda t: shaper.evaluate(t + offset), exact=True)
         self._wall_s += time.perf_counter() - t0
 
     def read(self) -> Feedback:
@@ -182,6 +182,15 @@ class SimBackend(Backend):
 
     # -- reporting ----------------------------------------------------------------
 
+    def latency_s(self, period_s: float) -> float:
+        """The shaping latency (2 periods for ``bspline``, 1 ``linear``, 0 ``hold``).
+
+        The servo adds none: it lands on each shaped goal within the step. A
+        reading is of the physics time in ``Feedback.t_s``, which trails the
+        tick by less than one physics step when the rates do not divide.
+        """
+        return LATENCY_PERIODS[self.config.sim.interpolation] * period_s
+
     def _snapshot(self, tag: str) -> None:
         if self.snapshot_dir is None or self.twin is None:
             return
@@ -201,6 +210,7 @@ class SimBackend(Backend):
             "interpolation": self.config.sim.interpolation,
             "shaping_latency_s": self.shaper.latency_s if self.shaper else None,
             "physics_steps": twin.steps,
+            "short_steps": twin.short_steps,
             "sim_time_s": sim_s,
             "physics_wall_s": self._wall_s,
             "real_time_factor": sim_s / self._wall_s if self._wall_s > 0 else None,

@@ -46,6 +46,8 @@ TargetFn = Callable[[float], Array]
 # A leg counts as saturated in a step when its motor force is this close to the limit.
 SATURATION_FRACTION = 0.99
 _TIME_EPS = 1e-9
+# A remainder shorter than this is float noise in the requested time, not a step.
+_MIN_STEP_S = 1e-7
 # Goals are kept this far off both stops. A motor holding a leg *on* a stop
 # shares the load with the joint limit in whatever split Dantzig picks that
 # step: forces jump by hundreds of newtons and the loop chatters open by up to
@@ -96,7 +98,12 @@ class Twin:
         if not 60.0 <= self.physics_hz <= 10000.0:
             raise BackendError(f"physics rate {self.physics_hz:g} Hz outside 60 … 10000 Hz")
         self.dt_s = 1.0 / self.physics_hz
-        self.steps = 0
+        self.steps = 0  # all physics steps taken
+        self.short_steps = 0  # of which shortened to land on a requested time
+        # Time is an anchor plus whole steps since, so it never drifts; the anchor
+        # moves only when a shortened step lands exactly on a requested time.
+        self._anchor_s = 0.0
+        self._since_anchor = 0
         act = config.actuator
         self.max_force_n = act.max_force_n
         self.max_speed_m_s = act.max_speed_m_s
@@ -227,12 +234,16 @@ class Twin:
         out: Array = self._target + self._target_vel * (t_s - self._target_t)
         return out
 
-    def _step_once(self, goal_now: Array, goal_next: Array) -> None:
+    def _step_once(self, goal_now: Array, goal_next: Array, h: float) -> None:
         c = self._cid
         lo, hi = STOP_CLEARANCE_M, self.stroke_m - STOP_CLEARANCE_M
         pos = np.clip(goal_now, lo, hi)
         nxt = np.clip(goal_next, lo, hi)
-        vel = (nxt - pos) / self.dt_s
+        vel = (nxt - pos) / h
+        if h != self.dt_s:
+            # Before the motors: pybullet turns their force limit into an impulse
+            # limit with the time step in force when they are set.
+            pb.setPhysicsEngineParameter(fixedTimeStep=h, physicsClientId=c)
         for i, j in enumerate(self.actuators):
             pb.setJointMotorControl2(
                 self.legs_id, j, pb.POSITION_CONTROL,
@@ -242,8 +253,12 @@ class Twin:
                 physicsClientId=c,
             )
         pb.stepSimulation(physicsClientId=c)
-        self.steps += 1
+        # Bullet turns the motor's impulse into a force with the time step in
+        # force when asked, so read before putting the normal step back.
         self._read_joints()
+        if h != self.dt_s:
+            pb.setPhysicsEngineParameter(fixedTimeStep=self.dt_s, physicsClientId=c)
+        self.steps += 1
         self._last_goal = nxt
         err = np.abs(self._q - nxt)
         np.maximum(self.max_tracking_error_m, err, out=self.max_tracking_error_m)
@@ -255,37 +270,50 @@ class Twin:
         self._qd = np.array([s[1] for s in states])
         self._f = np.array([s[3] for s in states])
 
-    def advance_to(self, t_s: float, targets: TargetFn | None = None) -> int:
-        """Step until the next step would pass ``t_s``; return the steps taken.
+    def advance_to(self, t_s: float, targets: TargetFn | None = None, *,
+                   exact: bool = False) -> int:
+        """Step the physics up to ``t_s``; return the steps taken.
 
         ``targets(t)`` gives the stroke goal at any physics time t; without it the
         targets from :meth:`set_targets` are held (moving at their velocity).
-        The clock never runs ahead of ``t_s``; it trails it by less than a step.
+        Whole steps are taken while they fit, so the clock never runs ahead of
+        ``t_s``; with ``exact`` one shortened step then lands on ``t_s`` itself
+        (the backend does this so every reading is at its tick's time).
         """
         goal = self._held_target if targets is None else targets
         n = 0
+        t0 = self.time_s
         now: Array | None = None
-        while (self.steps + 1) * self.dt_s <= t_s + _TIME_EPS:
-            t0 = self.time_s
+        while t0 + self.dt_s <= t_s + _TIME_EPS:
             if now is None:
                 now = goal(t0)
-            nxt = goal(t0 + self.dt_s)
-            self._step_once(now, nxt)
+            t1 = t0 + self.dt_s
+            nxt = goal(t1)
+            self._step_once(now, nxt, self.dt_s)
+            self._since_anchor += 1
             # This step's end is the next one's start: evaluate each time once.
             now = nxt
+            t0 = self.time_s
+            n += 1
+        rest = t_s - t0
+        if exact and rest > _MIN_STEP_S:
+            self._step_once(goal(t0) if now is None else now, goal(t_s), rest)
+            self._anchor_s = t_s
+            self._since_anchor = 0
+            self.short_steps += 1
             n += 1
         return n
 
     def step(self, dt_s: float) -> int:
-        """Advance by ``dt_s`` (rounded to whole physics steps) with the held targets."""
+        """Advance by ``dt_s`` (rounded down to whole physics steps) with the held targets."""
         return self.advance_to(self.time_s + dt_s)
 
     # -- read-backs ---------------------------------------------------------------
 
     @property
     def time_s(self) -> float:
-        """Simulated time: whole steps times the step, so it never drifts."""
-        return self.steps * self.dt_s
+        """Simulated time (s)."""
+        return self._anchor_s + self._since_anchor * self.dt_s
 
     def strokes_m(self) -> Array:
         return self._q.copy()

@@ -3,8 +3,6 @@ forces at holds match the statics model with the same leg masses."""
 
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 import pytest
 from sim_helpers import (
@@ -21,6 +19,7 @@ from hil.config import Config
 from hil.geometry import Platform
 from hil.kinematics import forward_kinematics
 from hil.statics import MassModel, static_leg_forces
+from trajectories.library import build
 
 POSE_TOL_M = 0.05e-3
 POSE_TOL_DEG = 0.05
@@ -85,14 +84,8 @@ def library_holds(traj: object, offset: float, duration: float) -> list[tuple[fl
     return out
 
 
-HAVE_LIBRARY = importlib.util.find_spec("trajectories.library") is not None
-
-
-@pytest.mark.skipif(not HAVE_LIBRARY, reason="trajectories.library not available")
 @pytest.mark.parametrize("name", ["test1-fit", "test2", "spiral"])
 def test_library_moves(name: str, leg_config: Config, leg_platform: Platform) -> None:
-    from trajectories.library import build
-
     traj = build(name, leg_config, leg_platform)
     duration = float(traj.duration_s)
 

@@ -48,16 +48,30 @@ def test_home_is_all_zero_and_closed(leg_config: Config, leg_platform: Platform)
 
 def test_lockstep_simulated_time_is_command_time(leg_config: Config,
                                                  leg_platform: Platform) -> None:
-    for hz, steps in ((240.0, 1200), (1000.0, 5000)):
+    # 240 Hz: 4 whole steps of 1/240 s fit in a 20 ms tick, a 3.3 ms step lands
+    # on the tick. 1 kHz: 20 whole steps per tick exactly.
+    for hz, whole, short in ((240.0, 1000, 250), (1000.0, 5000, 0)):
         run = drive(leg_config, leg_platform, lambda t: leg_platform.neutral_pose
                     * smoothstep(t / 4.0), 5.0, physics_hz=hz)
-        assert run.summary["physics_steps"] == steps
+        assert run.summary["short_steps"] == short
+        assert run.summary["physics_steps"] == whole + short
         assert run.summary["sim_time_s"] == pytest.approx(5.0, abs=1e-12)
         commanded = np.arange(run.t_s.size) / leg_config.scheduler.rate_hz
-        # Never ahead of the command, never a whole physics step behind.
-        lag = commanded - run.t_s
-        assert lag.min() >= -1e-12
-        assert lag.max() < 1.0 / hz
+        np.testing.assert_allclose(run.t_s, commanded, atol=1e-12)
+        assert run.gap.max() <= 0.01e-3
+
+
+def test_twin_alone_never_runs_ahead(leg_config: Config, leg_platform: Platform) -> None:
+    twin = Twin(leg_config, leg_platform)
+    try:
+        for k in range(1, 51):
+            twin.advance_to(k * 0.02)
+            assert 0.0 <= k * 0.02 - twin.time_s < twin.dt_s
+        assert twin.short_steps == 0
+        assert twin.steps == 240
+        assert twin.time_s == pytest.approx(1.0, abs=1e-12)
+    finally:
+        twin.close()
 
 
 def test_overload_sags_and_is_reported(leg_config: Config, leg_platform: Platform) -> None:
