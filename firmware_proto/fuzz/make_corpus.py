@@ -41,7 +41,8 @@ ENABLE = START + b"".join(rpdo(cw, 0) + SYNC for cw in (0x06, 0x07, 0x0F))
 
 SEEDS: dict[str, bytes] = {
     "enable": ENABLE + wait(10000),
-    "stream": ENABLE + b"".join(rpdo(0x0F, 500 * k) + SYNC + wait(10000) + pos(500 * k) for k in range(20)),
+    "stream": ENABLE
+    + b"".join(rpdo(0x0F, 500 * k) + SYNC + wait(10000) + pos(500 * k) for k in range(20)),
     "jump": ENABLE + rpdo(0x0F, 50000) + SYNC + wait(1000) + rpdo(0x80, 0) + SYNC,
     "heartbeat": sdo_write(0x1016, 1, (0x7F << 16) | 50, 4) + frame(0x77F, b"\x05") + wait(60000),
     "remap": sdo_write(0x1800, 1, 0x80000181, 4)
@@ -53,7 +54,8 @@ SEEDS: dict[str, bytes] = {
     + START
     + SYNC,
     "quickstop": ENABLE + rpdo(0x02, 0) + SYNC + wait(20000) + rpdo(0x0F, 0) + SYNC,
-    "upload": frame(0x601, bytes([0x40, 0x18, 0x10, 0x04, 0, 0, 0, 0])) + frame(0x601, bytes([0xE0] + [0] * 7)),
+    "upload": frame(0x601, bytes([0x40, 0x18, 0x10, 0x04, 0, 0, 0, 0]))
+    + frame(0x601, bytes([0xE0] + [0] * 7)),
 }
 
 

@@ -1,0 +1,167 @@
+"""Several virtual drives on one python-can bus, sharing one plant.
+
+Two ways to run time: ``step(dt_s)`` for lockstep tests (the caller is the
+clock), or ``start()`` for a thread that follows a wall clock. Never both.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Sequence
+
+import can
+
+from firmware_proto.frames import FLAG_EXT, FLAG_RTR, Frame
+from firmware_proto.plant import LeadScrewPlant, Plant
+from firmware_proto.virtual_drive import ServoCalibration, VirtualDrive
+
+# Drives talking to each other (loopback) could in principle answer each other
+# forever; a delivery round is cut off well above any real exchange.
+_MAX_ROUND = 256
+
+
+def to_frame(msg: can.Message) -> Frame | None:
+    if msg.is_error_frame:
+        return None
+    flags = (FLAG_EXT if msg.is_extended_id else 0) | (FLAG_RTR if msg.is_remote_frame else 0)
+    return Frame(int(msg.arbitration_id), bytes(msg.data), flags)
+
+
+def to_message(frame: Frame) -> can.Message:
+    return can.Message(arbitration_id=frame.cob_id, data=frame.data, is_extended_id=False)
+
+
+class DriveGroup:
+    """Virtual drives ``nodes`` (default 1..6) on ``bus``; axis i = i-th node."""
+
+    def __init__(self, bus: can.BusABC, nodes: Sequence[int] = (1, 2, 3, 4, 5, 6),
+                 plant: Plant | None = None, servo: ServoCalibration | None = None,
+                 loopback: bool = True) -> None:
+        if len(set(nodes)) != len(nodes) or not nodes:
+            raise ValueError(f"node ids must be distinct and non-empty: {list(nodes)}")
+        self.bus = bus
+        self.plant: Plant = plant if plant is not None else LeadScrewPlant(len(nodes))
+        if self.plant.n_axes < len(nodes):
+            raise ValueError(f"{len(nodes)} drives on a {self.plant.n_axes}-axis plant")
+        self.drives = {n: VirtualDrive(n, self.plant, i, servo) for i, n in enumerate(nodes)}
+        self.loopback = loopback
+        self.send_errors = 0
+        self.frames_in = 0
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        # Boot-up messages of the freshly initialised cores.
+        self._emit([(n, f) for n, d in self.drives.items() for f in d.core.pop_tx()])
+
+    # -- frames -------------------------------------------------------------
+    def _emit(self, out: Iterable[tuple[int, Frame]]) -> None:
+        queue = deque(out)
+        rounds = 0
+        while queue and rounds < _MAX_ROUND:
+            rounds += 1
+            sender, frame = queue.popleft()
+            try:
+                self.bus.send(to_message(frame))
+            except can.CanError:
+                self.send_errors += 1
+            if self.loopback:
+                for n, d in self.drives.items():
+                    if n != sender:
+                        queue.extend((n, f) for f in d.receive(frame))
+
+    def deliver(self, frame: Frame) -> None:
+        """A frame from the bus reaches every drive (as on a real wire)."""
+        with self._lock:
+            self.frames_in += 1
+            self._emit([(n, f) for n, d in self.drives.items() for f in d.receive(frame)])
+
+    def _drain(self) -> None:
+        while (msg := self.bus.recv(timeout=0)) is not None:
+            frame = to_frame(msg)
+            if frame is not None:
+                self.deliver(frame)
+
+    def _advance(self, dt_s: float) -> None:
+        with self._lock:
+            out = [(n, f) for n, d in self.drives.items() for f in d.advance(dt_s)]
+            self.plant.set_targets(self._targets())
+            self.plant.step(dt_s)
+            self._emit(out)
+
+    def _targets(self) -> list[float | None]:
+        targets: list[float | None] = [None] * self.plant.n_axes
+        for d in self.drives.values():
+            targets[d.axis] = d.servo_target_m()
+        return targets
+
+    # -- lockstep -------------------------------------------------------------
+    def step(self, dt_s: float) -> None:
+        """Deliver what is waiting on the bus, then advance drives and plant by dt_s."""
+        if self._thread is not None:
+            raise RuntimeError("the group runs on its own clock; stop() it before step()")
+        self._drain()
+        self._advance(dt_s)
+        self._drain()
+
+    # -- wall clock -------------------------------------------------------------
+    def start(self, tick_s: float = 0.001, clock: Callable[[], float] = time.monotonic) -> None:
+        """Run in a thread: frames are answered as they arrive, time advances every tick."""
+        if self._thread is not None:
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, args=(tick_s, clock),
+                                        name="virtual-drives", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+
+    def _run(self, tick_s: float, clock: Callable[[], float]) -> None:
+        last = clock()
+        deadline = last + tick_s
+        while not self._stop.is_set():
+            wait = deadline - clock()
+            if wait > 0:
+                msg = self.bus.recv(timeout=wait)
+                if msg is not None and (frame := to_frame(msg)) is not None:
+                    self.deliver(frame)
+                continue
+            now = clock()
+            self._advance(now - last)
+            last = now
+            deadline += tick_s
+            if deadline < now:  # fell behind (slow host): skip, do not burst
+                deadline = now + tick_s
+
+    def __enter__(self) -> DriveGroup:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def parse_nodes(spec: str) -> list[int]:
+    """'1-6', '1,3,5', '2-4,6' -> node ids (each 1..127, no repeats)."""
+    nodes: list[int] = []
+    for part in spec.split(","):
+        part = part.strip()
+        if not part:
+            raise ValueError(f"empty item in node list {spec!r}")
+        lo_s, sep, hi_s = part.partition("-")
+        try:
+            lo = int(lo_s)
+            hi = int(hi_s) if sep else lo
+        except ValueError:
+            raise ValueError(f"not a node range: {part!r}") from None
+        if not 1 <= lo <= hi <= 127:
+            raise ValueError(f"node ids must be 1..127 and ascending: {part!r}")
+        nodes.extend(range(lo, hi + 1))
+    if len(set(nodes)) != len(nodes):
+        raise ValueError(f"node listed twice in {spec!r}")
+    return nodes

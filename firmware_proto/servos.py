@@ -1,0 +1,51 @@
+"""Run virtual drives on any python-can interface until stopped (``stewart-hil servos``)."""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from collections.abc import Sequence
+from types import FrameType
+from typing import Any
+
+import can
+
+from firmware_proto.group import DriveGroup
+from hil.errors import BackendError
+
+
+def open_bus(interface: str, channel: str, bitrate: int | None) -> can.BusABC:
+    kwargs: dict[str, Any] = {"interface": interface, "channel": channel}
+    if bitrate is not None:
+        kwargs["bitrate"] = bitrate
+    try:
+        return can.Bus(**kwargs)
+    except (can.CanError, OSError, ValueError, ImportError) as exc:
+        raise BackendError(f"cannot open CAN {interface}:{channel}: {exc}") from exc
+
+
+def run_servos(bus: can.BusABC, nodes: Sequence[int], duration_s: float | None = None,
+               tick_s: float = 0.001, stop: threading.Event | None = None) -> int:
+    """Serve ``nodes`` on ``bus`` until ``stop`` is set, ``duration_s`` passes, or SIGTERM/SIGINT."""
+    stop = stop or threading.Event()
+    previous: dict[signal.Signals, Any] = {}
+    if threading.current_thread() is threading.main_thread():
+        def _on_signal(signum: int, frame: FrameType | None) -> None:
+            stop.set()
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, _on_signal)
+    group = DriveGroup(bus, nodes)
+    end = None if duration_s is None else time.monotonic() + duration_s
+    group.start(tick_s=tick_s)
+    try:
+        while not stop.is_set():
+            if end is not None and time.monotonic() >= end:
+                break
+            stop.wait(0.05 if end is None else max(0.0, min(0.05, end - time.monotonic())))
+    finally:
+        group.stop()
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+    return 0

@@ -1,0 +1,63 @@
+"""``stewart-hil servos``: six drives on a bus, in-process and as their own process."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+
+import can
+
+from firmware_proto import frames
+from hil.cli import main
+from hil.errors import EXIT_BACKEND, EXIT_USAGE
+
+
+def test_servos_command_serves_six_nodes() -> None:
+    channel = f"fw-servos-{uuid.uuid4().hex}"
+    with can.Bus(interface="virtual", channel=channel) as master:
+        rc: list[int] = []
+        t = threading.Thread(target=lambda: rc.append(main(
+            ["servos", "--interface", "virtual", "--channel", channel, "--duration", "0.6"])))
+        t.start()
+        boot: set[int] = set()
+        deadline = time.monotonic() + 2.0
+        while len(boot) < 6 and time.monotonic() < deadline:
+            m = master.recv(0.1)
+            if m is not None and 0x701 <= m.arbitration_id <= 0x706 and bytes(m.data) == b"\x00":
+                boot.add(m.arbitration_id - 0x700)
+        assert boot == {1, 2, 3, 4, 5, 6}
+        req = frames.sdo_upload(4, 0x1018, 4)
+        master.send(can.Message(arbitration_id=req.cob_id, data=req.data, is_extended_id=False))
+        reply = None
+        while reply is None and time.monotonic() < deadline:
+            m = master.recv(0.1)
+            if m is not None and m.arbitration_id == 0x584:
+                reply = m
+        assert reply is not None and bytes(reply.data[4:]) == (0x53480004).to_bytes(4, "little")
+        t.join(5.0)
+        assert rc == [0]
+
+
+def test_servos_refusals() -> None:
+    assert main(["servos", "--interface", "no-such-interface", "--duration", "0.1"]) == EXIT_BACKEND
+    assert main(["servos", "--interface", "virtual", "--nodes", "1-200"]) == EXIT_USAGE
+
+
+def test_servos_in_its_own_process_stops_on_sigterm() -> None:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hil.cli", "servos", "--interface", "virtual", "--channel", "own"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        line = proc.stdout.readline()
+        assert "nodes 1-6 on virtual:own" in line
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=5.0) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
