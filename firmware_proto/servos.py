@@ -5,7 +5,7 @@ from __future__ import annotations
 import signal
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from types import FrameType
 from typing import Any
 
@@ -26,8 +26,13 @@ def open_bus(interface: str, channel: str, bitrate: int | None) -> can.BusABC:
 
 
 def run_servos(bus: can.BusABC, nodes: Sequence[int], duration_s: float | None = None,
-               tick_s: float = 0.001, stop: threading.Event | None = None) -> int:
-    """Serve ``nodes`` on ``bus`` until ``stop`` is set, ``duration_s`` passes, or SIGTERM/SIGINT."""
+               tick_s: float = 0.001, stop: threading.Event | None = None,
+               on_ready: Callable[[], None] | None = None) -> int:
+    """Serve ``nodes`` on ``bus`` until ``stop`` is set, ``duration_s`` passes, or SIGTERM/SIGINT.
+
+    ``on_ready`` runs once the drives are up and the signals are handled, so a
+    supervisor that waits for it may signal the process from then on.
+    """
     stop = stop or threading.Event()
     previous: dict[signal.Signals, Any] = {}
     if threading.current_thread() is threading.main_thread():
@@ -40,6 +45,8 @@ def run_servos(bus: can.BusABC, nodes: Sequence[int], duration_s: float | None =
     end = None if duration_s is None else time.monotonic() + duration_s
     group.start(tick_s=tick_s)
     try:
+        if on_ready is not None:
+            on_ready()
         while not stop.is_set():
             if end is not None and time.monotonic() >= end:
                 break

@@ -33,9 +33,10 @@ def run(args: argparse.Namespace) -> int:
     if not 0.1 <= args.tick_ms <= 100:
         raise InputError(f"--tick-ms must be 0.1..100, not {args.tick_ms}")
     bus = open_bus(args.interface, args.channel, args.bitrate)
-    print(f"stewart-hil servos: nodes {args.nodes} on {args.interface}:{args.channel}"
-          + (f" at {args.bitrate} bit/s" if args.bitrate else ""), flush=True)
+    line = (f"stewart-hil servos: nodes {args.nodes} on {args.interface}:{args.channel}"
+            + (f" at {args.bitrate} bit/s" if args.bitrate else ""))
     try:
-        return run_servos(bus, nodes, duration_s=args.duration, tick_s=args.tick_ms / 1000.0)
+        return run_servos(bus, nodes, duration_s=args.duration, tick_s=args.tick_ms / 1000.0,
+                          on_ready=lambda: print(line, flush=True))
     finally:
         bus.shutdown()
