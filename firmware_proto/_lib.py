@@ -3,7 +3,9 @@
 ``pip install`` compiles it as the extension file ``firmware_proto/_drive*.so``
 (see ``setup.py``); ``make -C firmware_proto host`` builds
 ``firmware_proto/build/libstewartdrive.so`` for work on the C side.
-``STEWART_DRIVE_LIB`` overrides both.
+``STEWART_DRIVE_LIB`` overrides both; otherwise the newest of the two wins, so
+an editable install whose extension predates a C change still runs the C that
+``make host`` just built.
 """
 
 from __future__ import annotations
@@ -24,14 +26,13 @@ P = ctypes.POINTER
 
 
 def candidates() -> list[Path]:
-    found: list[Path] = []
     env = os.environ.get("STEWART_DRIVE_LIB")
     if env:
-        found.append(Path(env))
-    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
-        found.append(_HERE / f"_drive{suffix}")
+        return [Path(env)]
+    found = [_HERE / f"_drive{suffix}" for suffix in importlib.machinery.EXTENSION_SUFFIXES]
     found.append(_HERE / "build" / "libstewartdrive.so")
-    return found
+    present = sorted((p for p in found if p.is_file()), key=lambda p: p.stat().st_mtime, reverse=True)
+    return present or found
 
 
 def _declare(lib: ctypes.CDLL) -> None:

@@ -57,3 +57,15 @@ def test_identity_in_eds() -> None:
     assert od.device_information.product_number == 0x53480001
     assert od.device_information.nr_of_RXPDO == 1
     assert _var(od, 0x1000, 0).default == 0x00020192
+
+
+def test_loaded_library_is_not_older_than_the_c_sources() -> None:
+    from firmware_proto import _lib
+
+    lib_path = Path(_lib.load()._name)
+    sources = [p for p in (lib_path.parent / "core").glob("**/*.[ch]")]
+    sources += [p for p in lib_path.parent.parent.glob("core/**/*.[ch]")]  # build/ layout
+    if not sources:
+        return  # a non-editable install ships no C sources to compare with
+    newest = max(p.stat().st_mtime for p in sources)
+    assert lib_path.stat().st_mtime >= newest, f"{lib_path} is stale: reinstall or make host"
