@@ -26,28 +26,14 @@ from hil.backends.base import BackendOptions, Feedback, Setpoint
 from hil.config import Config, load_config
 from hil.geometry import Platform
 from hil.kinematics import forward_kinematics, ik_one
-from hil.rotation import rotation_matrices
 from hil.statics import inverse_dynamics, static_leg_forces
 from sim.backend import SimBackend
+from sim.scenarios import drive, rise_then, rotation_error_deg, smoothstep, translation_error_m
 from sim.urdf import effective_mass_model
 
 Array = npt.NDArray[np.float64]
 RISE_S = 2.5
-REST_S = 0.5
 TAIL_S = 1.0
-
-
-def _smooth(u: float) -> float:
-    u = min(max(u, 0.0), 1.0)
-    return u**3 * (10 - 15 * u + 6 * u * u)
-
-
-def _rot_err_deg(platform: Platform, a: Array, b: Array) -> float:
-    ra = rotation_matrices(a[:, 3:], platform.euler)
-    rb = rotation_matrices(b[:, 3:], platform.euler)
-    rel = np.einsum("nji,njk->nik", ra, rb)
-    cos = np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)
-    return float(np.degrees(np.arccos(cos)).max())
 
 
 def measure_move(config: Config, platform: Platform, name: str) -> dict[str, float]:
@@ -55,69 +41,44 @@ def measure_move(config: Config, platform: Platform, name: str) -> dict[str, flo
 
     traj = build(name, config, platform)
     dur = float(traj.duration_s)
-    start = RISE_S + REST_S
 
-    def state(t: float) -> tuple[Array, Array, Array]:
-        """Pose, rate and acceleration of the whole run's command at run time t."""
-        if t < start:
-            u = t / RISE_S
-            s = _smooth(u)
-            return platform.neutral_pose * s, np.zeros(6), np.zeros(6)
-        p, v, a = traj.sample(min(t - start, dur))
+    def planned(t: float) -> tuple[Array, Array, Array]:
+        p, v, a = traj.sample(min(max(t, 0.0), dur))
         return (np.asarray(p, np.float64), np.asarray(v, np.float64),
                 np.asarray(a, np.float64))
 
+    pose_fn, start = rise_then(platform, lambda t: planned(t)[0], RISE_S)
+    t0 = time.perf_counter()
+    run = drive(config, platform, pose_fn, start + dur + TAIL_S)
+    wall = time.perf_counter() - t0
     rate = config.scheduler.rate_hz
-    home = platform.home_leg_m
-    backend = SimBackend(config, platform, BackendOptions())
-    ts, poses, goals, forces, gaps = [], [], [], [], []
-    with backend:
-        backend.enable()
-        assert backend.twin is not None
-        t0 = time.perf_counter()
-        for k in range(round((start + dur + TAIL_S) * rate) + 1):
-            t = k / rate
-            lengths = ik_one(platform, [float(v) for v in state(t)[0]])
-            backend.write(Setpoint(t, tuple(lengths[i] - float(home[i]) for i in range(6)),
-                                   (0.0,) * 6, (0.0,) * 6))
-            fb = backend.read()
-            ts.append(fb.t_s)
-            poses.append(fb.pose)
-            goals.append(backend.twin.goals_m())
-            forces.append([math.nan if f is None else f for f in fb.forces_n or ()])
-            gaps.append(fb.extra["constraint_gap_m"])
-        wall = time.perf_counter() - t0
-        latency = backend.latency_s(1.0 / rate)
-        sim_s = backend.twin.time_s
-    t_arr = np.array(ts)
-    pose = np.array(poses, dtype=np.float64)
-    f = np.array(forces, dtype=np.float64)
-    ref = np.array([state(t - latency)[0] for t in t_arr])
-    fk = np.array([forward_kinematics(platform, home + g, guess=p)
-                   for g, p in zip(goals, pose, strict=True)])
+    lat = run.latency_s
+    f = np.array([[math.nan if v is None else v for v in row] for row in run.forces])
+    ref = np.array([pose_fn(t - lat) for t in run.t_s])
+    fk = np.array([forward_kinematics(platform, platform.home_leg_m + g, guess=p)
+                   for g, p in zip(run.goals, run.pose, strict=True)])
     mass = effective_mass_model(config)
     # Rest: the shaped command is still from three periods into a rest.
+    t_arr = run.t_s
     rest = np.flatnonzero(((t_arr >= RISE_S + 3 / rate + 0.01) & (t_arr <= start))
                           | (t_arr >= start + dur + 3 / rate + 0.01))
-    statics = static_leg_forces(platform, mass, pose[rest])
-    moving = np.flatnonzero((t_arr >= start + latency + 0.1) & (t_arr <= start + dur))
-    st = [state(t - latency) for t in t_arr[moving]]
+    statics = static_leg_forces(platform, mass, run.pose[rest])
+    moving = np.flatnonzero((t_arr >= start + lat + 0.1) & (t_arr <= start + dur))
+    st = [planned(t - start - lat) for t in t_arr[moving]]
     dyn = inverse_dynamics(platform, mass, np.array([s[0] for s in st]),
                            np.array([s[1] for s in st]), np.array([s[2] for s in st]))
     dyn_err = np.abs(f[moving] - dyn.forces_n)
     return {
-        "pose_vs_delayed_command_mm": float(np.linalg.norm(pose[:, :3] - ref[:, :3], axis=1).max()
-                                            * 1e3),
-        "pose_vs_delayed_command_deg": _rot_err_deg(platform, pose, ref),
-        "pose_vs_fk_of_shaped_goals_mm": float(np.linalg.norm(pose[:, :3] - fk[:, :3],
-                                                              axis=1).max() * 1e3),
-        "pose_vs_fk_of_shaped_goals_deg": _rot_err_deg(platform, pose, fk),
-        "max_constraint_gap_mm": float(max(gaps)) * 1e3,
+        "pose_vs_delayed_command_mm": float(translation_error_m(run.pose, ref).max() * 1e3),
+        "pose_vs_delayed_command_deg": float(rotation_error_deg(platform, run.pose, ref).max()),
+        "pose_vs_fk_of_shaped_goals_mm": float(translation_error_m(run.pose, fk).max() * 1e3),
+        "pose_vs_fk_of_shaped_goals_deg": float(rotation_error_deg(platform, run.pose, fk).max()),
+        "max_constraint_gap_mm": float(run.gap.max()) * 1e3,
         "statics_max_rel_error": float(np.nanmax(np.abs(f[rest] / statics - 1))),
         "dynamics_max_abs_error_n": float(np.nanmax(dyn_err)),
         "dynamics_rms_error_n": float(np.sqrt(np.nanmean(dyn_err**2))),
         "peak_force_model_n": float(np.abs(dyn.forces_n).max()),
-        "real_time_factor": sim_s / wall,
+        "real_time_factor": float(run.summary["sim_time_s"]) / wall,
     }
 
 
@@ -134,7 +95,7 @@ def _run_to_neutral(config: Config, platform: Platform,
     first = backend.enable()
     for k in range(round((RISE_S + hold_s) * rate) + 1):
         t = k / rate
-        pose = platform.neutral_pose * _smooth(t / RISE_S)
+        pose = platform.neutral_pose * smoothstep(t / RISE_S)
         lengths = ik_one(platform, [float(v) for v in pose])
         backend.write(Setpoint(t, tuple(lengths[i] - float(home[i]) for i in range(6)),
                                (0.0,) * 6, (0.0,) * 6))

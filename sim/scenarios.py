@@ -1,10 +1,17 @@
-"""Helpers for the twin's tests: a config with real leg masses, a tick driver, moves."""
+"""Scripted runs of the sim backend: a tick driver, reference moves, error measures.
+
+Used by ``python -m sim.measure`` and the tests. :func:`drive` runs
+:class:`SimBackend` tick by tick as the run loop does (write, then read);
+:func:`own_moves` writes the paper's moves out by hand, independent of the
+trajectory library.
+"""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -47,7 +54,7 @@ class Run:
     goals: Array  # (N, 6) the shaped stroke goals the physics aimed at
     feedback: list[Feedback]
     latency_s: float
-    summary: dict[str, object]
+    summary: dict[str, Any]
 
 
 def drive(

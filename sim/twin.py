@@ -130,6 +130,9 @@ class Twin:
         self._target = np.zeros(6)
         self._target_vel = np.zeros(6)
         self._target_t = 0.0
+        self._requested_s = 0.0
+        self._locked = np.zeros(6, dtype=bool)
+        self._force_limit = np.full(6, self.max_force_n)
         self._q = np.zeros(6)
         self._qd = np.zeros(6)
         self._f = np.zeros(6)
@@ -217,18 +220,32 @@ class Twin:
 
     # -- commanding and stepping ------------------------------------------------
 
-    def set_targets(self, stroke_m: Array, velocity_m_s: Array | None = None) -> None:
+    def set_targets(
+        self,
+        stroke_m: Array,
+        velocity_m_s: Array | None = None,
+        *,
+        locked: npt.NDArray[np.bool_] | None = None,
+    ) -> None:
         """Hold these stroke targets from now, moving on at ``velocity_m_s`` if given.
 
         Goals are kept :data:`STOP_CLEARANCE_M` inside the stroke (see there).
+        ``locked`` legs are not driven: the self-locking screw holds them where
+        they are whatever the load (their stroke target is ignored).
         """
         s = np.asarray(stroke_m, dtype=np.float64).reshape(6)
         v = np.zeros(6) if velocity_m_s is None else np.asarray(velocity_m_s, np.float64)
+        v = v.reshape(6)
         if not (np.isfinite(s).all() and np.isfinite(v).all()):
             raise BackendError("twin targets must be finite")
-        self._target = s.copy()
-        self._target_vel = v.reshape(6).copy()
+        lock = np.zeros(6, dtype=bool) if locked is None else np.asarray(locked, bool).reshape(6)
+        self._target = np.where(lock, self._q, s)
+        self._target_vel = np.where(lock, 0.0, v)
         self._target_t = self.time_s
+        self._locked = lock
+        # A screw that does not back-drive holds like the loop's own joints do.
+        self._force_limit = np.where(lock, self.config.sim.constraint_max_force_n,
+                                     self.max_force_n)
 
     def _held_target(self, t_s: float) -> Array:
         out: Array = self._target + self._target_vel * (t_s - self._target_t)
@@ -249,7 +266,7 @@ class Twin:
                 self.legs_id, j, pb.POSITION_CONTROL,
                 targetPosition=float(pos[i]), targetVelocity=float(vel[i]),
                 positionGain=1.0, velocityGain=1.0,
-                force=self.max_force_n, maxVelocity=self.max_speed_m_s,
+                force=float(self._force_limit[i]), maxVelocity=self.max_speed_m_s,
                 physicsClientId=c,
             )
         pb.stepSimulation(physicsClientId=c)
@@ -262,7 +279,7 @@ class Twin:
         self._last_goal = nxt
         err = np.abs(self._q - nxt)
         np.maximum(self.max_tracking_error_m, err, out=self.max_tracking_error_m)
-        self.saturation_steps += np.abs(self._f) >= SATURATION_FRACTION * self.max_force_n
+        self.saturation_steps += self.saturated()
 
     def _read_joints(self) -> None:
         states = pb.getJointStates(self.legs_id, self.actuators, physicsClientId=self._cid)
@@ -281,6 +298,7 @@ class Twin:
         (the backend does this so every reading is at its tick's time).
         """
         goal = self._held_target if targets is None else targets
+        self._requested_s = max(self._requested_s, t_s)
         n = 0
         t0 = self.time_s
         now: Array | None = None
@@ -305,8 +323,12 @@ class Twin:
         return n
 
     def step(self, dt_s: float) -> int:
-        """Advance by ``dt_s`` (rounded down to whole physics steps) with the held targets."""
-        return self.advance_to(self.time_s + dt_s)
+        """Advance the requested time by ``dt_s`` with the held targets.
+
+        Whole physics steps are taken as they fit, so many calls shorter than a
+        step (a drive's 1 ms cycle against 240 Hz physics) still add up.
+        """
+        return self.advance_to(self._requested_s + dt_s)
 
     # -- read-backs ---------------------------------------------------------------
 
@@ -339,7 +361,10 @@ class Twin:
         return self._last_goal.copy()
 
     def saturated(self) -> npt.NDArray[np.bool_]:
-        out: npt.NDArray[np.bool_] = np.abs(self._f) >= SATURATION_FRACTION * self.max_force_n
+        """Per leg: driven and at its force limit in the last step."""
+        out: npt.NDArray[np.bool_] = (
+            np.abs(self._f) >= SATURATION_FRACTION * self.max_force_n
+        ) & ~self._locked
         return out
 
     def platform_frame(self) -> tuple[Array, Array]:

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import pytest
-from sim_helpers import legged_config
 
 from hil.config import Config
 from hil.geometry import Platform
+from sim.scenarios import legged_config
 
 
 @pytest.fixture(scope="session")

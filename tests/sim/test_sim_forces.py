@@ -4,11 +4,11 @@
 from __future__ import annotations
 
 import numpy as np
-from sim_helpers import drive, rise_then
 
 from hil.config import Config
 from hil.geometry import Platform
 from hil.statics import inverse_dynamics
+from sim.scenarios import drive, rise_then
 from sim.urdf import effective_mass_model
 from trajectories.library import build
 

@@ -5,7 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from sim_helpers import (
+
+from hil.config import Config
+from hil.geometry import Platform
+from hil.kinematics import forward_kinematics
+from hil.statics import MassModel, static_leg_forces
+from sim.scenarios import (
     PoseFn,
     Run,
     drive,
@@ -14,11 +19,6 @@ from sim_helpers import (
     rotation_error_deg,
     translation_error_m,
 )
-
-from hil.config import Config
-from hil.geometry import Platform
-from hil.kinematics import forward_kinematics
-from hil.statics import MassModel, static_leg_forces
 from trajectories.library import build
 
 POSE_TOL_M = 0.05e-3

@@ -9,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sim_helpers import drive, rise_then, smoothstep
 
 from hil.backends import create_backend
 from hil.backends.base import BackendOptions, Setpoint
@@ -19,6 +18,7 @@ from hil.geometry import Platform
 from hil.kinematics import inverse_kinematics
 from hil.statics import MassModel, static_leg_forces
 from sim.backend import SimBackend
+from sim.scenarios import drive, rise_then, smoothstep
 from sim.twin import STOP_CLEARANCE_M, Twin
 
 
@@ -255,5 +255,41 @@ def test_massless_config_uses_and_reports_leg_floors(config: Config,
         np.testing.assert_allclose(twin.forces_n(), own, rtol=1e-4)
         massless = static_leg_forces(platform, MassModel.from_config(config), pose)[0]
         np.testing.assert_allclose(twin.forces_n(), massless, rtol=0.01)
+    finally:
+        twin.close()
+
+
+def test_twin_as_the_drives_plant(leg_config: Config, leg_platform: Platform) -> None:
+    from firmware_proto.plant import Plant
+    from sim.bullet import bullet as pb
+    from sim.plant import TwinPlant
+
+    twin = Twin(leg_config, leg_platform)
+    try:
+        plant = TwinPlant(twin)
+        assert isinstance(plant, Plant)
+        target = inverse_kinematics(leg_platform, leg_platform.neutral_pose)[0] \
+            - leg_platform.home_leg_m
+        plant.set_targets([float(v) for v in target])
+        # A drive's 1 ms cycle against 240 Hz physics: the short steps add up.
+        for _ in range(1500):
+            plant.step(0.001)
+        assert twin.time_s == pytest.approx(1.5, abs=twin.dt_s)
+        np.testing.assert_allclose(plant.positions_m(), target, atol=1e-9)
+        want = static_leg_forces(leg_platform, MassModel.from_config(leg_config),
+                                 leg_platform.neutral_pose)[0]
+        np.testing.assert_allclose(plant.forces_n(), want, rtol=1e-3)
+        # Unpowered legs (None) stay put under a top 250 N could not hold...
+        pb.changeDynamics(twin.top_id, -1, mass=250.0, physicsClientId=twin._cid)
+        plant.set_targets([None] * 6)
+        plant.step(0.5)
+        np.testing.assert_allclose(plant.positions_m(), target, atol=1e-7)
+        assert min(plant.forces_n()) > 300.0
+        assert not twin.saturated().any()
+        # ... which driven legs cannot: they saturate and sag.
+        plant.set_targets([float(v) for v in target])
+        plant.step(0.2)
+        assert twin.saturated().all()
+        assert max(np.asarray(target) - np.asarray(plant.positions_m())) > 0.01
     finally:
         twin.close()
