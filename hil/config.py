@@ -217,6 +217,8 @@ def load_config(path: str | Path | None = None) -> Config:
             text, name = p.read_text(encoding="utf-8"), str(p)
         except OSError as exc:
             raise ConfigError(f"cannot read config {p}: {exc.strerror}") from None
+        except UnicodeDecodeError:
+            raise ConfigError(f"{p}: not a text file (config files are UTF-8 TOML)") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

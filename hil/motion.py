@@ -94,7 +94,7 @@ def plan_run(
     zero = np.zeros(6)
     first, _, _ = main.start_state
     if _far(start_pose, first):
-        ramp = plan_move(start_pose, zero, zero, first, config.planner, rate_hz=rate_hz,
+        ramp = plan_move(start_pose, zero, zero, first, config.planner, rate_hz=rate_hz, platform=platform,
                          label="ramp-in")
         phases.append(Phase("ramp-in", t, ramp))
         t += ramp.duration_s
@@ -103,7 +103,8 @@ def plan_run(
     last, _, _ = main.end_state
     home = np.zeros(6)
     if park and _far(last, home):
-        back = plan_move(last, zero, zero, home, config.planner, rate_hz=rate_hz, label="park")
+        back = plan_move(last, zero, zero, home, config.planner, rate_hz=rate_hz, label="park",
+                         platform=platform)
         phases.append(Phase("park", t, back))
     return PlannedMotion(main.name, phases)
 
@@ -131,12 +132,15 @@ def plan_return(
     phases: list[Phase] = []
     t = t_s
     if _far(pose, level) or _far(vel, zero) or _far(acc, zero):
-        first = plan_move(pose, vel, acc, level, config.planner, rate_hz=rate_hz, label="level")
+        first = plan_move(pose, vel, acc, level, config.planner, rate_hz=rate_hz, label="level",
+                          platform=platform)
         phases.append(Phase("return", t, first))
         t += first.duration_s
-    down = plan_move(level, zero, zero, zero, config.planner, rate_hz=rate_hz, label="descend")
+    down = plan_move(level, zero, zero, zero, config.planner, rate_hz=rate_hz, label="descend",
+                     platform=platform)
     phases.append(Phase("return", t, down))
     for ph in phases:
-        if not preflight.check(ph.trajectory, platform, rate_hz).ok:
+        if not preflight.check(ph.trajectory, platform, rate_hz,
+                               max_leg_speed_m_s=config.actuator.max_speed_m_s).ok:
             return None
     return PlannedMotion("return", phases)

@@ -58,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
           f"{args.clock} clock, output in {out}/")
     rate = args.rate or config.scheduler.rate_hz
     try:
-        preflight.require_ok(library.build("test1", config, platform, rate_hz=rate), platform, rate)
+        preflight.require_ok(library.build("test1", config, platform, rate_hz=rate), platform, rate,
+                             max_leg_speed_m_s=config.actuator.max_speed_m_s)
         print("test1 (literal): passed pre-flight")
     except WorkspaceError as exc:
         print(f"test1 (literal): refused by pre-flight, as it should be: {exc}")

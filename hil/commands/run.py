@@ -37,13 +37,15 @@ def run_trajectory(
 ) -> RunResult:
     rate = args.rate or config.scheduler.rate_hz
     traj = library.build(name, config, platform, dof=args.dof, rate_hz=rate)
-    preflight.require_ok(traj, platform, rate)  # before anything is even connected
+    vmax = config.actuator.max_speed_m_s
+    # before anything is even connected
+    preflight.require_ok(traj, platform, rate, max_leg_speed_m_s=vmax)
 
     def source(start: np.ndarray) -> PlannedMotion:
         motion = plan_run(traj, config, platform, start, rate_hz=rate,
                           park=not getattr(args, "no_park", False))
         for ph in motion.phases:
-            preflight.require_ok(ph.trajectory, platform, rate)
+            preflight.require_ok(ph.trajectory, platform, rate, max_leg_speed_m_s=vmax)
         return motion
 
     backend = create_backend(args.backend, config, platform,
