@@ -10,7 +10,7 @@ from pathlib import Path
 from setuptools import Extension, setup
 
 FW = Path("firmware_proto")
-SOURCES = sorted(str(p) for p in (FW / "core" / "src").glob("*.c")) + [str(FW / "host" / "host_drive.c")]
+SOURCES = [*sorted(str(p) for p in (FW / "core" / "src").glob("*.c")), str(FW / "host" / "host_drive.c")]
 
 setup(
     ext_modules=[
