@@ -57,6 +57,10 @@ test: firmware-test lint pytest test-vcan
 bench: install firmware
 	$(BIN)/stewart-hil bench --json $(OUT)/bench.json
 
+# A longer libFuzzer run on the firmware's frame handler (the short one is in `make test`).
+fuzz: sysdeps
+	$(MAKE) -C firmware_proto fuzz
+
 clean:
 	rm -rf $(OUT) build *.egg-info .mypy_cache .ruff_cache .pytest_cache
 ifneq ($(FIRMWARE),)
