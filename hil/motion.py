@@ -7,6 +7,7 @@ jerk-limited, so every run starts and ends at rest on the actuators' stops.
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
@@ -15,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hil.config import Config
+from hil.errors import InputError
 from hil.geometry import Platform
 from trajectories.planner import plan_move
 from trajectories.trajectory import PoseTrajectory
@@ -54,12 +56,11 @@ class PlannedMotion:
         self.name = name
         self.phases = list(phases)
         self.duration_s = self.phases[-1].end_s if self.phases else 0.0
+        self._ends = [ph.end_s for ph in self.phases]
 
     def _phase_at(self, t_s: float) -> Phase:
-        for ph in self.phases:
-            if t_s < ph.end_s:
-                return ph
-        return self.phases[-1]
+        i = bisect.bisect_right(self._ends, t_s)
+        return self.phases[min(i, len(self.phases) - 1)]
 
     def sample(self, t_s: float) -> State:
         ph = self._phase_at(t_s)
@@ -72,7 +73,11 @@ class PlannedMotion:
         return t_s >= self.duration_s - 1e-12
 
     def trajectories(self) -> list[PoseTrajectory]:
-        return [p.trajectory for p in self.phases]
+        """Each distinct trajectory once (a repeated one is one object in several phases)."""
+        seen: dict[int, PoseTrajectory] = {}
+        for p in self.phases:
+            seen.setdefault(id(p.trajectory), p.trajectory)
+        return list(seen.values())
 
 
 def _far(a: Array, b: Array) -> bool:
@@ -87,8 +92,12 @@ def plan_run(
     *,
     rate_hz: float,
     park: bool = True,
+    repeat: int = 1,
 ) -> PlannedMotion:
-    """Ramp-in from ``start_pose`` (at rest), the trajectory, then park at home."""
+    """Ramp-in from ``start_pose`` (at rest), the trajectory ``repeat`` times, then park at home.
+
+    Repeating needs the trajectory to end where it starts, at rest (every named one does).
+    """
     phases: list[Phase] = []
     t = 0.0
     zero = np.zeros(6)
@@ -98,8 +107,12 @@ def plan_run(
                          label="ramp-in")
         phases.append(Phase("ramp-in", t, ramp))
         t += ramp.duration_s
-    phases.append(Phase("run", t, main))
-    t += main.duration_s
+    if repeat > 1 and (_far(main.start_state[0], main.end_state[0])
+                       or _far(main.end_state[1], zero) or _far(main.end_state[2], zero)):
+        raise InputError(f"{main.name}: cannot repeat a trajectory that does not end where it starts")
+    for _ in range(max(1, repeat)):
+        phases.append(Phase("run", t, main))
+        t += main.duration_s
     last, _, _ = main.end_state
     home = np.zeros(6)
     if park and _far(last, home):

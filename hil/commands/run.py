@@ -12,6 +12,7 @@ from hil.clock import make_clock
 from hil.commands.common import config_and_platform
 from hil.commands.runcommon import Progress, add_backend_arguments, backend_options, format_summary
 from hil.config import Config
+from hil.errors import InputError
 from hil.geometry import Platform
 from hil.motion import PlannedMotion, plan_run
 from hil.runloop import Runner, RunResult
@@ -23,6 +24,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("trajectory", help=f"one of {', '.join(library.NAMES)}, or a sequence .toml")
     p.add_argument("--dof", type=int, choices=[3, 6], default=6, help="3: rotations only")
     p.add_argument("--no-park", action="store_true", help="stay at the trajectory's end pose")
+    p.add_argument("--repeat", type=int, default=1, metavar="N", help="run the trajectory N times")
     add_backend_arguments(p)
 
 
@@ -36,6 +38,8 @@ def run_trajectory(
     label: str | None = None,
 ) -> RunResult:
     rate = args.rate or config.scheduler.rate_hz
+    if getattr(args, "repeat", 1) < 1:
+        raise InputError(f"--repeat {args.repeat}: must be >= 1")
     traj = library.build(name, config, platform, dof=args.dof, rate_hz=rate)
     vmax = config.actuator.max_speed_m_s
     # before anything is even connected
@@ -43,7 +47,8 @@ def run_trajectory(
 
     def source(start: np.ndarray) -> PlannedMotion:
         motion = plan_run(traj, config, platform, start, rate_hz=rate,
-                          park=not getattr(args, "no_park", False))
+                          park=not getattr(args, "no_park", False),
+                          repeat=getattr(args, "repeat", 1))
         for ph in motion.phases:
             preflight.require_ok(ph.trajectory, platform, rate, max_leg_speed_m_s=vmax)
         return motion

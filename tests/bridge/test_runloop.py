@@ -200,3 +200,23 @@ def test_backend_options_are_a_dict() -> None:
     o = BackendOptions({"a": 1})
     assert o.get_str("a") == "1" and o.get_str("b") is None
     assert math.isnan(float("nan"))
+
+
+def test_repeat_runs_the_same_trajectory_back_to_back(config: Config, platform: Platform) -> None:
+    traj = library.build("test2", config, platform)
+    one = plan_run(traj, config, platform, np.zeros(6), rate_hz=50.0)
+    three = plan_run(traj, config, platform, np.zeros(6), rate_hz=50.0, repeat=3)
+    assert three.duration_s == pytest.approx(one.duration_s + 2 * traj.duration_s)
+    assert [p.name for p in three.phases] == ["ramp-in", "run", "run", "run", "park"]
+    assert len(three.trajectories()) == 3  # ramp-in, the trajectory once, park
+    t = three.phases[2].start_s + 1.234
+    assert np.allclose(three.sample(t)[0], traj.sample(1.234)[0])
+
+
+def test_repeat_refuses_an_open_trajectory(config: Config, platform: Platform) -> None:
+    from trajectories.planner import plan_move
+
+    z = np.zeros(6)
+    open_traj = plan_move(platform.neutral_pose, z, z, [0, 0, 0.05, 0, 0, 0], config.planner)
+    with pytest.raises(InputError, match="cannot repeat"):
+        plan_run(open_traj, config, platform, z, rate_hz=50.0, repeat=2)
