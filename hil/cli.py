@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "plot": ("plot", "PNG plots of a run directory"),
     "demo": ("demo", "the main job: the paper's tests and the spiral through the full chain"),
     "check": ("check", "pre-flight a trajectory: workspace margins or the first violation"),
+    "follow": ("follow", "follow a vehicle's motion from MAVLink (washout, jerk-limited)"),
     "servos": ("servos", "virtual CiA 402 servo drives (the firmware core) on a CAN bus"),
 }
 
