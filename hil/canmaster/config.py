@@ -22,6 +22,9 @@ class CanConfig:
     following_error_window_m: float = 0.005
     following_error_timeout_s: float = 0.05
     max_bus_load: float = 0.70
+    master_node_id: int = 127
+    tpdo_timeout_periods: float = 0.5
+    ramp_in_s: float = 0.1
 
     def __post_init__(self) -> None:
         require(len(self.node_ids) == 6, self, "node_ids", "must list six node ids, one per leg")
@@ -35,3 +38,10 @@ class CanConfig:
         positive(self, "following_error_window_m")
         positive(self, "following_error_timeout_s")
         in_range(self, "max_bus_load", 0.0, 1.0, open_lo=True)
+        require(1 <= self.master_node_id <= 127, self, "master_node_id", "must be 1..127")
+        require(self.master_node_id not in self.node_ids, self, "master_node_id",
+                "must differ from every drive's node id")
+        require(self.heartbeat_timeout_s > self.heartbeat_period_s, self, "heartbeat_timeout_s",
+                "must be longer than heartbeat_period_s")
+        in_range(self, "tpdo_timeout_periods", 0.0, 1.0, open_lo=True)
+        positive(self, "ramp_in_s")

@@ -1,0 +1,520 @@
+"""``CanBackend``: six CiA 402 drives in CSP mode, one SYNC per scheduler tick.
+
+connect: open the bus (any python-can interface, by configuration alone), start
+the in-process virtual drives if asked, bring every drive up by SDO (see
+:mod:`hil.canmaster.bringup`). enable: walk the 402 state machine to
+OPERATION ENABLED with the targets at the actual positions, then hold there for
+``ramp_in_s`` before following the command. write: one cycle (six RPDOs, then
+SYNC, then six TPDOs). A fault of any kind quick-stops all six drives before
+:class:`DriveFault` is raised. disable: disable voltage, heartbeat consumers
+off, NMT stop. The master produces its heartbeat all along; a master that dies
+leaves the drives to their heartbeat consumers, which stop them.
+
+Options: ``interface``, ``channel``, ``bitrate``, ``can_log`` (FILE: .asc, .blf,
+.log), ``drives`` ("inprocess" | "external"), ``twin`` (bool), ``clock``
+("wall" | "sim": lockstep, the backend steps the in-process drives), and
+``rate_hz``. Tests may also pass ``plant`` (a firmware_proto Plant),
+``start_stroke_m`` and ``drive_bus_wrap`` (a callable around the drives' bus).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import can
+import canopen
+
+from hil.backends.base import Backend, BackendOptions, Feedback, Setpoint
+from hil.canmaster import bringup, busload, frames
+from hil.canmaster import objects as od
+from hil.canmaster.bus import MasterNetwork, TrafficLog, check_log_path, open_bus, resolve_settings
+from hil.canmaster.cycle import Cycle, CycleFault
+from hil.config import Config
+from hil.errors import BackendError, DriveFault, InputError
+from hil.geometry import Platform
+
+log = logging.getLogger(__name__)
+
+COUNTS_PER_M = 1_000_000  # the drives' position unit: 1 count = 1 um of stroke
+_TRUE = ("1", "true", "yes", "on")
+_ENABLE_CYCLES = 40
+_DISABLE_CYCLES = 10
+_DRIVE_TICK_S = 0.001  # the in-process drives' time step (their thread's tick)
+
+
+def _flag(value: Any) -> bool:
+    if isinstance(value, str):
+        return value.lower() in _TRUE
+    return bool(value)
+
+
+class _MasterHeartbeat:
+    """The master's heartbeat on the wall clock (in lockstep the cycle sends it on tick time)."""
+
+    def __init__(self, cycle: Cycle, period_s: float) -> None:
+        self.cycle = cycle
+        self.period_s = period_s
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> None:
+        if self._thread is None:
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._run, name="can-master-heartbeat", daemon=True)
+            self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+
+    def _run(self) -> None:
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            with contextlib.suppress(can.CanError, BackendError):
+                self.cycle.master_heartbeat()
+            next_t += self.period_s
+            self._stop.wait(max(0.0, next_t - time.monotonic()))
+
+
+class CanBackend(Backend):
+    name = "can"
+
+    def __init__(self, config: Config, platform: Platform, options: BackendOptions) -> None:
+        self.config = config
+        self.platform = platform
+        self.cfg = config.can
+        self.options = options
+        self.settings = resolve_settings(self.cfg, options)
+        clock = options.get_str("clock", "wall") or "wall"
+        if clock not in ("wall", "sim"):
+            raise InputError(f"can: clock {clock!r}: must be wall or sim")
+        drives = options.get_str("drives") or ("inprocess" if self.settings.interface == "virtual"
+                                               else "external")
+        if drives not in ("inprocess", "external"):
+            raise InputError(f"can: --drives {drives!r}: must be inprocess or external")
+        self.twin = _flag(options.get("twin", False))
+        if drives == "external" and self.twin:
+            raise InputError("can: --twin needs the virtual drives in this process (--drives inprocess)")
+        if drives == "external" and clock == "sim":
+            raise InputError("can: --clock sim steps the drives itself: it needs --drives inprocess")
+        if drives == "external" and self.settings.interface == "virtual":
+            raise InputError("can: the virtual interface is in-process only; external drives need "
+                             "udp_multicast, socketcan or a real adapter")
+        self.drives = drives
+        self.lockstep = clock == "sim"
+        self.clock_name = clock
+        log_path = options.get_str("can_log")
+        self.log_path = check_log_path(log_path) if log_path else None
+        rate = options.get("rate_hz")
+        self._rate_hint: float | None = float(rate) if rate is not None else None
+        self.ids = list(self.cfg.node_ids)
+        self.network: MasterNetwork | None = None
+        self.cycle: Cycle | None = None
+        self.group: Any = None  # firmware_proto.DriveGroup when the drives are in-process
+        self.plant: Any = None
+        self._drive_bus: can.BusABC | None = None
+        self._heartbeat: _MasterHeartbeat | None = None
+        self._log: TrafficLog | None = None
+        self._state = "closed"
+        self._enable_counts: dict[int, int] = {}
+        self._sent: dict[int, int] = {}
+        self._ramping = False
+        self._t_s = 0.0
+        self._fault: CycleFault | None = None
+        self._events: list[str] = []
+        self._bringup_s: float | None = None
+        self._device_types: dict[int, int] = {}
+        self._first_t: float | None = None
+        self._last_t: float | None = None
+        self._writes = 0
+        self._final: dict[str, Any] | None = None
+
+    # -- the tick period ------------------------------------------------------------------
+    @property
+    def period_s(self) -> float:
+        rate = self._rate_hint or self.config.scheduler.rate_hz
+        return 1.0 / rate
+
+    def latency_s(self, period_s: float) -> float:
+        """A reading at tick k is the TPDO sampled at SYNC k: the drive has just reached
+        the setpoint of tick k-1 (one interpolation period), the servo sees it at its
+        next 50 Hz PWM frame (half a frame on average) and closes on it with its own
+        time constant (the lead-screw plant's; the twin's servo lands within a step)."""
+        if self._state == "closed" and self._rate_hint is None:
+            self._rate_hint = 1.0 / period_s  # the run loop asks before connect: its rate
+        pwm_half = 0.5 / self.config.pwm.frequency_hz
+        return period_s + pwm_half + self._servo_tau_s()
+
+    def _servo_tau_s(self) -> float:
+        if self.twin:
+            return 0.0
+        spec = getattr(self.plant, "spec", None)
+        if spec is not None:
+            return float(spec.time_constant_s)
+        from firmware_proto.plant import ActuatorSpec
+
+        return ActuatorSpec().time_constant_s
+
+    def budget(self) -> busload.BusBudget:
+        return busload.budget(1.0 / self.period_s, self.settings.bitrate, n_drives=len(self.ids),
+                              heartbeat_period_s=self.cfg.heartbeat_period_s, limit=self.cfg.max_bus_load)
+
+    # -- lifecycle ----------------------------------------------------------------------------
+    def connect(self) -> None:
+        if self._state != "closed":
+            raise BackendError(f"can: connect in state {self._state}")
+        b = self.budget()
+        if not b.ok:
+            raise InputError(f"can: rate refused: {b.line()}")
+        t0 = time.monotonic()
+        self._state = "connecting"
+        try:
+            self._open()
+            assert self.network is not None and self.cycle is not None
+            bringup.wait_for_bootup(self.network, self.cycle, self.cfg.bootup_timeout_s)
+            plan = bringup.DrivePlan.from_config(self.config, self.period_s)
+            nodes = self._nodes()
+            for n in self.ids:
+                self._device_types[n] = bringup.check_identity(nodes[n])
+            for n in self.ids:
+                self._enable_counts[n] = bringup.configure(nodes[n], plan)
+            bringup.start_nodes(self.network, self.cycle,
+                                max(1.0, 3 * self.cfg.heartbeat_period_s + self.cfg.sdo_timeout_s))
+            self.cycle.watch_heartbeat_state = True
+            if self.lockstep:
+                self._to_lockstep()
+        except BaseException:
+            self.close()
+            raise
+        self._bringup_s = time.monotonic() - t0
+        self._state = "connected"
+
+    def _nodes(self) -> dict[int, canopen.RemoteNode]:
+        assert self.network is not None
+        return {n: self.network.nodes[n] for n in self.ids}  # type: ignore[misc]
+
+    def _open(self) -> None:
+        s = self.settings
+        if self.log_path is not None:
+            self._log = TrafficLog(self.log_path)
+        bus = open_bus(s)
+        self.network = net = MasterNetwork(bus, self._log)
+        nodes: dict[int, canopen.RemoteNode] = {}
+        for n in self.ids:
+            # No dictionary: every transfer is raw bytes packed here, so the master needs
+            # nothing from the drive's EDS and works with any CiA 402 drive.
+            node = canopen.RemoteNode(n, canopen.ObjectDictionary())  # type: ignore[no-untyped-call]
+            node.sdo.RESPONSE_TIMEOUT = self.cfg.sdo_timeout_s
+            net.add_node(node)
+            nodes[n] = node
+        tpdo_timeout = self.cfg.tpdo_timeout_periods * self.period_s
+        self.cycle = Cycle(net, nodes, self.period_s, master_id=self.cfg.master_node_id,
+                           heartbeat_period_s=self.cfg.heartbeat_period_s,
+                           heartbeat_timeout_s=self.cfg.heartbeat_timeout_s,
+                           tpdo_timeout_s=tpdo_timeout)
+        net.start()
+        if self.drives == "inprocess":
+            self._start_drives()
+        self._heartbeat = _MasterHeartbeat(self.cycle, self.cfg.heartbeat_period_s)
+        self._heartbeat.start()
+
+    def _start_drives(self) -> None:
+        from firmware_proto import DriveGroup, LeadScrewPlant, ServoCalibration
+        from firmware_proto.plant import ActuatorSpec
+
+        act, pwm = self.config.actuator, self.config.pwm
+        plant = self.options.get("plant")
+        if plant is None and self.twin:
+            from hil.canmaster.twinplant import TwinPlant
+
+            try:
+                plant = TwinPlant(self.config, self.platform)
+            except BackendError:
+                raise
+            except Exception as exc:  # pybullet raises plain errors for a failed load
+                raise BackendError(f"can: cannot build the twin: {exc}") from exc
+        if plant is None:
+            start = self.options.get("start_stroke_m")
+            spec = ActuatorSpec(stroke_m=act.stroke_m, lead_m=act.lead_m, max_speed_m_s=act.max_speed_m_s,
+                                max_force_n=act.max_force_n)
+            plant = LeadScrewPlant(6, spec, initial_m=list(start) if start is not None else None)
+        self.plant = plant
+        servo = ServoCalibration(pwm.min_pulse_us, pwm.max_pulse_us, act.stroke_m)
+        bus: Any = open_bus(self.settings)
+        self._drive_bus = bus
+        wrap: Callable[[Any], Any] | None = self.options.get("drive_bus_wrap")
+        if wrap is not None:
+            bus = wrap(bus)
+        self.group = DriveGroup(bus, self.ids, plant=plant, servo=servo)
+        self.group.start(tick_s=min(_DRIVE_TICK_S, self.period_s / 2))
+
+    def _to_lockstep(self) -> None:
+        """From the threads of the bring-up to one thread: the cycle steps and drains."""
+        assert self.network is not None and self.cycle is not None
+        if self._heartbeat is not None:
+            self._heartbeat.stop()
+        self.group.stop()
+        self.network.stop_notifier()
+        self.cycle.stepper = self._step_drives
+        self.cycle.pump = self._pump
+        self.cycle.restart_heartbeat_clock()
+
+    def _pump(self) -> None:
+        assert self.network is not None
+        self.network.pump()
+
+    def _step_drives(self, dt_s: float) -> None:
+        # In sub-steps no longer than the drives' own tick on the wall clock: one big step
+        # would collapse the drive's interpolation and its 50 Hz servo frame into the
+        # period and make lockstep look better than real time.
+        n = max(1, math.ceil(dt_s / _DRIVE_TICK_S - 1e-9))
+        for _ in range(n):
+            self.group.step(dt_s / n)
+
+    def _to_threads(self) -> None:
+        assert self.network is not None and self.cycle is not None
+        self.cycle.stepper = None
+        self.cycle.pump = None
+        self.network.start_notifier()
+        self.group.start(tick_s=min(_DRIVE_TICK_S, self.period_s / 2))
+        self.cycle.restart_heartbeat_clock()
+        if self._heartbeat is not None:
+            self._heartbeat.start()
+
+    # -- enable ---------------------------------------------------------------------------------
+    def _need_cycle(self) -> Cycle:
+        if self.cycle is None:
+            raise BackendError(f"can: not connected (state {self._state})")
+        return self.cycle
+
+    def _pace(self, deadline: float) -> float:
+        """Wall clock: wait for the next tick of the bring-up's own cycles."""
+        if not self.lockstep:
+            left = deadline - time.perf_counter()
+            if left > 0:
+                time.sleep(left)
+        return deadline + self.period_s
+
+    def enable(self) -> Feedback:
+        cycle = self._need_cycle()
+        if self._state != "connected":
+            raise BackendError(f"can: enable in state {self._state}")
+        targets = [self._enable_counts[n] for n in self.ids]
+        cws = [od.CW_SHUTDOWN] * len(self.ids)
+        resets = dict.fromkeys(self.ids, 0)
+        deadline = time.perf_counter()
+        try:
+            for _ in range(_ENABLE_CYCLES):
+                got = cycle.exchange(cws, targets, check="enable")
+                states = {n: od.decode_statusword(got[n].statusword) for n in self.ids}
+                if all(s is od.State402.OPERATION_ENABLED for s in states.values()):
+                    break
+                for i, n in enumerate(self.ids):
+                    s = states[n]
+                    targets[i] = got[n].position_counts  # target = actual until enabled
+                    if s is od.State402.FAULT:
+                        if cws[i] == od.CW_FAULT_RESET:  # the reset acts on a rising edge only
+                            cws[i] = od.CW_DISABLE_VOLTAGE
+                            continue
+                        resets[n] += 1
+                        if resets[n] == 1:
+                            emcy = cycle.last_emcy.get(n)
+                            self._events.append(
+                                f"node {n} in FAULT at enable"
+                                + (f" (0x{emcy.code:04X} {od.error_meaning(emcy.code, emcy.manufacturer)})"
+                                   if emcy else "") + ": fault reset")
+                        if resets[n] > 3:
+                            emcy = cycle.last_emcy.get(n)
+                            why = (f"0x{emcy.code:04X} {od.error_meaning(emcy.code, emcy.manufacturer)}"
+                                   if emcy else f"statusword 0x{got[n].statusword:04X}")
+                            raise BackendError(f"can: node {n} stays in FAULT after fault reset: {why}")
+                    cws[i] = od.TOWARDS_ENABLED.get(s, od.CW_SHUTDOWN)
+                deadline = self._pace(deadline + self.period_s)
+            else:
+                bad = ", ".join(f"node {n}: {od.decode_statusword(cycle.last[n].statusword).value}"
+                                for n in self.ids
+                                if od.decode_statusword(cycle.last[n].statusword)
+                                is not od.State402.OPERATION_ENABLED)
+                raise BackendError(f"can: not OPERATION ENABLED after {_ENABLE_CYCLES} cycles: {bad}")
+            held = [cycle.last[n].position_counts for n in self.ids]
+            cycle.watch_emcy = True
+            for _ in range(max(1, math.ceil(self.cfg.ramp_in_s / self.period_s))):
+                deadline = self._pace(deadline + self.period_s)
+                got = cycle.exchange([od.CW_ENABLE_OPERATION] * len(self.ids), held)
+            lost = [n for n in self.ids if not got[n].statusword & od.SW_TARGET_FOLLOWED]
+            if lost:
+                raise BackendError("can: after enable, not following the command (statusword bit 12): "
+                                   + ", ".join(f"node {n} 0x{got[n].statusword:04X}" for n in lost))
+        except CycleFault as fault:
+            self._quick_stop(fault)
+            raise BackendError(f"can: during enable: node {fault.node}: fault 0x{fault.code:04X} "
+                               f"({fault.meaning})") from None
+        self._sent = dict(zip(self.ids, held, strict=True))
+        self._ramping = True
+        self._state = "enabled"
+        return self._feedback(self._t_s)
+
+    # -- the run ---------------------------------------------------------------------------------
+    def write(self, setpoint: Setpoint) -> None:
+        cycle = self._need_cycle()
+        if self._state != "enabled":
+            raise BackendError(f"can: write in state {self._state}")
+        if len(setpoint.stroke_m) != len(self.ids) or not all(math.isfinite(v) for v in setpoint.stroke_m):
+            raise BackendError(f"can: setpoint needs {len(self.ids)} finite strokes, "
+                               f"got {setpoint.stroke_m!r}")
+        wanted = [frames.counts(v, COUNTS_PER_M) for v in setpoint.stroke_m]
+        targets = self._ramp(wanted)
+        self._t_s = setpoint.t_s
+        if self._first_t is None:
+            self._first_t = setpoint.t_s
+        self._last_t = setpoint.t_s
+        self._writes += 1
+        try:
+            cycle.exchange([od.CW_ENABLE_OPERATION] * len(self.ids), targets)
+        except CycleFault as fault:
+            self._quick_stop(fault)
+            raise DriveFault(fault.node, fault.code, fault.meaning) from None
+
+    def _ramp(self, wanted: list[int]) -> list[int]:
+        """Ramp in: until the command is reached once, move towards it at top leg speed."""
+        if not self._ramping:
+            self._sent = dict(zip(self.ids, wanted, strict=True))
+            return wanted
+        step = max(1, int(self.config.actuator.max_speed_m_s * self.period_s * COUNTS_PER_M))
+        out = []
+        for n, w in zip(self.ids, wanted, strict=True):
+            prev = self._sent[n]
+            out.append(prev + max(-step, min(step, w - prev)))
+        self._sent = dict(zip(self.ids, out, strict=True))
+        if out == wanted:
+            self._ramping = False
+        return out
+
+    def read(self) -> Feedback:
+        return self._feedback(self._t_s)
+
+    def _feedback(self, t_s: float) -> Feedback:
+        cycle = self._need_cycle()
+        strokes = tuple(cycle.last[n].position_counts / COUNTS_PER_M if n in cycle.last else math.nan
+                        for n in self.ids)
+        extra: dict[str, float] = {"tpdo_wait_max_ms": 1000.0 * cycle.stats.wait_max_s}
+        forces: tuple[float | None, ...] | None = None
+        pose: tuple[float, ...] | None = None
+        reading = getattr(self.plant, "reading", None)
+        if reading is not None:
+            forces, pose = reading.forces_n, reading.pose
+            extra["constraint_gap_m"] = reading.constraint_gap_m
+        return Feedback(t_s, strokes, forces, pose, cycle.statuses(), extra)
+
+    def _quick_stop(self, fault: CycleFault) -> None:
+        self._fault = self._fault or fault
+        self._events.append(f"quick stop of all drives: node {fault.node} 0x{fault.code:04X} {fault.meaning}")
+        if self.cycle is not None:
+            try:
+                self.cycle.quick_stop()
+            except (can.CanError, BackendError) as exc:
+                self._events.append(f"quick stop could not be sent: {exc}")
+        self._state = "faulted"
+
+    # -- shutdown --------------------------------------------------------------------------------
+    def disable(self) -> None:
+        cycle = self.cycle
+        if cycle is None or self._state not in ("enabled", "faulted", "connected"):
+            return
+        try:
+            if self._state in ("enabled", "faulted"):
+                targets = [cycle.last[n].position_counts if n in cycle.last else self._sent.get(n, 0)
+                           for n in self.ids]
+                deadline = time.perf_counter()
+                for _ in range(_DISABLE_CYCLES):
+                    got = cycle.exchange([od.CW_DISABLE_VOLTAGE] * len(self.ids), targets, check="shutdown")
+                    if all(n in got and od.decode_statusword(got[n].statusword)
+                           in (od.State402.SWITCH_ON_DISABLED, od.State402.FAULT) for n in self.ids):
+                        break
+                    deadline = self._pace(deadline + self.period_s)
+            if self.lockstep:
+                self._to_threads()
+            if self._fault is None:
+                bringup.release_consumers(self._nodes())
+            assert self.network is not None
+            for n in self.ids:
+                self.network.send_frame(frames.nmt(od.NMT_STOP, n))
+            self._events.append("disabled (disable voltage), NMT stop")
+        except (can.CanError, BackendError) as exc:
+            self._events.append(f"disable incomplete: {exc}")
+            raise BackendError(f"can: disable: {exc}") from None
+        finally:
+            self._state = "disabled"
+
+    def close(self) -> None:
+        if self._state == "closed" and self.network is None:
+            return
+        if self._heartbeat is not None:
+            self._heartbeat.stop()
+        if self.group is not None:
+            with contextlib.suppress(Exception):
+                self.group.stop()
+        self._final = self._summary_now()
+        if self.network is not None:
+            self.network.close()
+            self.network = None
+        if self._drive_bus is not None:
+            with contextlib.suppress(Exception):
+                self._drive_bus.shutdown()
+            self._drive_bus = None
+        if self._log is not None:
+            self._log.stop()
+        close_plant = getattr(self.plant, "close", None)
+        if close_plant is not None:
+            with contextlib.suppress(Exception):
+                close_plant()
+        self._state = "closed"
+
+    # -- reporting -------------------------------------------------------------------------------
+    def _summary_now(self) -> dict[str, Any]:
+        s = self.settings
+        b = self.budget()
+        out: dict[str, Any] = {
+            "backend": "can",
+            "interface": s.interface, "channel": s.channel, "bitrate": s.bitrate,
+            "settings_from": dict(s.sources),
+            "drives": self.drives, "twin": self.twin, "lockstep": self.lockstep,
+            "node_ids": list(self.ids), "master_node_id": self.cfg.master_node_id,
+            "bus_budget": b.as_dict(),
+            "bus_budget_text": b.line(),
+            "bringup_s": self._bringup_s,
+            "device_types": {str(n): f"0x{v:08X}" for n, v in self._device_types.items()},
+            "writes": self._writes,
+            "fault": None if self._fault is None else {
+                "node": self._fault.node, "code": f"0x{self._fault.code:04X}",
+                "meaning": self._fault.meaning},
+            "events": list(self._events),
+            "can_log": str(self.log_path) if self.log_path else None,
+        }
+        if self.cycle is not None:
+            out.update(self.cycle.stats.as_dict())
+            out["statuses"] = list(self.cycle.statuses())
+        if self.network is not None:
+            out.update(frames_sent=self.network.sent, frames_received=self.network.received,
+                       own_echoes_dropped=self.network.echoes, malformed_dropped=self.network.malformed,
+                       send_errors=self.network.send_errors)
+        if self._log is not None:
+            out["can_log_frames"] = self._log.frames
+        if self.group is not None:
+            out["drive_send_errors"] = self.group.send_errors
+        if self.twin and self.plant is not None:
+            out["max_constraint_gap_m"] = getattr(self.plant, "max_gap_m", None)
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        if self._final is not None and self.network is None:
+            return dict(self._final)
+        return self._summary_now()

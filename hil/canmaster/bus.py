@@ -1,0 +1,310 @@
+"""Opening the bus from configuration alone, and recording everything on it.
+
+Which bus: for each of interface, channel and bitrate, the command line wins,
+then python-can's own configuration (``CAN_INTERFACE`` / ``CAN_CHANNEL`` /
+``CAN_BITRATE``, ``CAN_CONFIG`` as JSON, then ``~/can.conf``, ``/etc/can.conf``,
+``~/.canrc``), then the ``[can]`` section. A channel is only taken from a source
+that also named the interface in use, so e.g. ``--interface udp_multicast`` does
+not inherit the virtual bus's channel name. Nothing after this module depends
+on which interface it is.
+
+Recording: every frame this process sends goes through :meth:`MasterNetwork.send_message`
+and every frame received passes one listener, so a single ``can.Logger`` (format
+by the file's extension) sees all the traffic once. Interfaces that hand a
+process its own frames back (udp_multicast does, whatever
+``receive_own_messages`` says) would record them twice and feed them to the
+subscribers; :class:`_Inbound` drops such echoes by matching them against what
+was just sent.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import threading
+import time
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+import canopen
+
+from hil.canmaster.config import CanConfig
+from hil.canmaster.frames import CanFrame
+from hil.errors import BackendError, InputError
+
+_LOG_SUFFIXES = (".asc", ".blf", ".log")
+_ECHO_WINDOW_S = 2.0  # an echo comes back within milliseconds; older entries are not echoes
+
+
+@dataclass(frozen=True)
+class BusSettings:
+    interface: str
+    channel: str | None
+    bitrate: int
+    extra: dict[str, Any] = field(default_factory=dict)  # other keys from python-can's config
+    sources: dict[str, str] = field(default_factory=dict)  # key -> "option" | "python-can" | "[can]"
+
+    def kwargs(self) -> dict[str, Any]:
+        out: dict[str, Any] = dict(self.extra)
+        out["interface"] = self.interface
+        if self.channel is not None:
+            out["channel"] = self.channel
+        out["bitrate"] = self.bitrate
+        return out
+
+    def describe(self) -> str:
+        return f"{self.interface}:{self.channel if self.channel is not None else '(default)'}"
+
+
+def _python_can_config() -> dict[str, Any]:
+    """python-can's configuration sources in its own order (``can.rc``, environment,
+    config files), first value per key, without its check that an interface was found."""
+    merged: dict[str, Any] = {}
+    sources: list[dict[str, Any]] = [dict(can.rc), dict(can.util.load_environment_config())]
+    try:
+        sources.append(dict(can.util.load_file_config()))
+    except (OSError, ValueError) as exc:
+        raise InputError(f"python-can config file: {exc}") from None
+    for cfg in sources:
+        if "bustype" in cfg and not cfg.get("interface"):
+            cfg["interface"] = cfg["bustype"]
+        cfg.pop("bustype", None)
+        for key, val in cfg.items():
+            if key not in merged and val is not None:
+                merged[key] = can.util.cast_from_string(val) if isinstance(val, str) else val
+    return merged
+
+
+def resolve_settings(cfg: CanConfig, options: Mapping[str, Any],
+                     pc: Mapping[str, Any] | None = None) -> BusSettings:
+    """Interface, channel and bitrate by precedence; ``pc`` is python-can's config (for tests)."""
+    pc = dict(_python_can_config() if pc is None else pc)
+    sources: dict[str, str] = {}
+    if options.get("interface"):
+        interface, sources["interface"] = str(options["interface"]), "option"
+    elif pc.get("interface"):
+        interface, sources["interface"] = str(pc["interface"]), "python-can"
+    else:
+        interface, sources["interface"] = cfg.interface, "[can]"
+    if interface not in can.VALID_INTERFACES:
+        raise InputError(f"unknown python-can interface {interface!r}; "
+                         f"known: {', '.join(sorted(can.VALID_INTERFACES))}")
+    channel: str | None = None
+    if options.get("channel") is not None:
+        channel, sources["channel"] = str(options["channel"]), "option"
+    elif pc.get("channel") is not None and pc.get("interface", interface) == interface:
+        channel, sources["channel"] = str(pc["channel"]), "python-can"
+    elif cfg.interface == interface:
+        channel, sources["channel"] = cfg.channel, "[can]"
+    raw_bitrate: Any
+    if options.get("bitrate") is not None:
+        raw_bitrate, sources["bitrate"] = options["bitrate"], "option"
+    elif pc.get("bitrate") is not None:
+        raw_bitrate, sources["bitrate"] = pc["bitrate"], "python-can"
+    else:
+        raw_bitrate, sources["bitrate"] = cfg.bitrate, "[can]"
+    try:
+        bitrate = int(raw_bitrate)
+    except (TypeError, ValueError):
+        raise InputError(f"CAN bitrate {raw_bitrate!r} is not a whole number of bit/s") from None
+    if not 10_000 <= bitrate <= 1_000_000:
+        raise InputError(f"CAN bitrate {bitrate} bit/s outside 10000..1000000 (classic CAN)")
+    extra = {k: v for k, v in pc.items() if k not in ("interface", "channel", "bitrate")}
+    if sources["interface"] != "python-can":
+        extra = {}  # keys such as a PCAN device id belong to the interface they were set for
+    return BusSettings(interface, channel, bitrate, extra, sources)
+
+
+def open_bus(settings: BusSettings) -> can.BusABC:
+    try:
+        return can.Bus(**settings.kwargs())
+    except OSError as exc:
+        hint = ""
+        if exc.errno == errno.EAFNOSUPPORT:
+            hint = " (this kernel has no CAN support; see docs/can.md for vcan0 or a real adapter)"
+        raise BackendError(f"can: cannot open {settings.describe()}: {exc}{hint}") from None
+    except (can.CanError, ValueError, ImportError, TypeError) as exc:
+        raise BackendError(f"can: cannot open {settings.describe()}: {exc}") from None
+
+
+def check_log_path(path: str) -> Path:
+    p = Path(path)
+    if p.suffix.lower() not in _LOG_SUFFIXES:
+        raise InputError(f"--can-log {path}: format by extension, one of {', '.join(_LOG_SUFFIXES)}")
+    return p
+
+
+class TrafficLog:
+    """A ``can.Logger`` fed from several threads (receiver, cycle, heartbeat)."""
+
+    def __init__(self, path: str | Path) -> None:
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            self._writer = can.Logger(str(p))
+        except (OSError, ValueError) as exc:
+            raise InputError(f"--can-log {p}: {exc}") from None
+        self.path = p
+        self._lock = threading.Lock()
+        self._stopped = False
+        self.frames = 0
+
+    def __call__(self, msg: can.Message) -> None:
+        with self._lock:
+            if not self._stopped:
+                self._writer.on_message_received(msg)
+                self.frames += 1
+
+    def stop(self) -> None:
+        with self._lock:
+            if not self._stopped:
+                self._stopped = True
+                self._writer.stop()
+
+
+class _Inbound(can.Listener):
+    """Every received frame: echoes of our own dropped, the rest recorded and dispatched."""
+
+    def __init__(self, network: MasterNetwork, downstream: can.Listener) -> None:
+        self.network = network
+        self.downstream = downstream
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if self.network.is_echo(msg):
+            return
+        self.network.received += 1
+        if self.network.log is not None:
+            self.network.log(msg)
+        if self.network.well_formed(msg):
+            self.downstream.on_message_received(msg)
+
+    def on_error(self, exc: Exception) -> None:
+        self.network.receive_error = exc
+
+
+class MasterNetwork(canopen.Network):
+    """canopen's network on a bus we opened, with every frame in and out recorded."""
+
+    def __init__(self, bus: can.BusABC, log: TrafficLog | None = None) -> None:
+        super().__init__(bus)
+        self.log = log
+        self.sent = 0
+        self.received = 0
+        self.echoes = 0
+        self.send_errors = 0
+        self.receive_error: Exception | None = None
+        # Frames sent in the last _ECHO_WINDOW_S: their order (for expiry) and a count per
+        # content (for an O(1) look-up on every received frame).
+        self._own_order: deque[tuple[float, tuple[int, bytes, bool]]] = deque()
+        self._own_count: dict[tuple[int, bytes, bool], int] = {}
+        self._own_lock = threading.Lock()
+        self.malformed = 0
+        self._lengths: dict[int, int] = {}
+        self.listeners = [_Inbound(self, self.listeners[0])]  # type: ignore[list-item]
+        # A short notifier cycle: stopping the notifier (lockstep hand-over) waits for it.
+        self.NOTIFIER_CYCLE = 0.05
+
+    def expect_length(self, cob_id: int, n_bytes: int) -> None:
+        """Frames on ``cob_id`` with another length are recorded but never dispatched."""
+        self._lengths[cob_id] = n_bytes
+
+    def well_formed(self, msg: can.Message) -> bool:
+        if msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
+            # None of these is CANopen traffic of ours; a 29-bit id would alias an 11-bit one.
+            return False
+        want = self._lengths.get(int(msg.arbitration_id))
+        if want is not None and len(msg.data) != want:
+            self.malformed += 1
+            return False
+        return True
+
+    def pump(self) -> int:
+        """Lockstep: dispatch what is waiting on the bus, in this thread (notifier stopped)."""
+        n = 0
+        bus = self.bus
+        if bus is None:
+            return 0
+        inbound = self.listeners[0]
+        while (msg := bus.recv(timeout=0)) is not None:
+            inbound.on_message_received(msg)  # type: ignore[no-untyped-call]
+            n += 1
+        return n
+
+    def start_notifier(self) -> None:
+        if self.notifier is None and self.bus is not None:
+            self.notifier = can.Notifier(self.bus, self.listeners, self.NOTIFIER_CYCLE)
+
+    def stop_notifier(self) -> None:
+        if self.notifier is not None:
+            self.notifier.stop(2.0)
+            self.notifier = None
+
+    def start(self) -> None:
+        # canopen's connect() with a bus already set only starts the notifier.
+        self.connect()
+
+    def _expire(self, now: float) -> None:
+        order, count = self._own_order, self._own_count
+        while order and now - order[0][0] > _ECHO_WINDOW_S:
+            _, key = order.popleft()
+            left = count.get(key, 0) - 1
+            if left > 0:
+                count[key] = left
+            else:
+                count.pop(key, None)
+
+    def is_echo(self, msg: can.Message) -> bool:
+        key = (int(msg.arbitration_id), bytes(msg.data), bool(msg.is_remote_frame))
+        with self._own_lock:
+            self._expire(time.monotonic())
+            left = self._own_count.get(key, 0)
+            if left <= 0:
+                return False
+            if left == 1:
+                del self._own_count[key]
+            else:
+                self._own_count[key] = left - 1
+            self.echoes += 1
+            return True
+
+    def send_message(self, can_id: int, data: bytes | bytearray | list[int] | None,
+                     remote: bool = False) -> None:
+        payload = bytes(data or b"")
+        msg = can.Message(arbitration_id=can_id, data=payload, is_extended_id=can_id > 0x7FF,
+                          is_remote_frame=remote, is_rx=False)
+        if self.bus is None:
+            raise BackendError("can: not connected to a bus")
+        with self.send_lock:
+            try:
+                self.bus.send(msg)
+            except can.CanError:
+                self.send_errors += 1
+                raise
+            msg.timestamp = time.time()
+            key = (can_id, payload, remote)
+            with self._own_lock:
+                now = time.monotonic()
+                self._expire(now)
+                self._own_order.append((now, key))
+                self._own_count[key] = self._own_count.get(key, 0) + 1
+            self.sent += 1
+            if self.log is not None:
+                self.log(msg)
+
+    def send_frame(self, frame: CanFrame) -> None:
+        self.send_message(frame.cob_id, frame.data)
+
+    def close(self) -> None:
+        """Stop receiving and shut the bus; safe to call twice."""
+        if self.notifier is not None:
+            with contextlib.suppress(Exception):
+                self.notifier.stop(1.0)
+            self.notifier = None
+        if self.bus is not None:
+            with contextlib.suppress(Exception):
+                self.bus.shutdown()
+            self.bus = None

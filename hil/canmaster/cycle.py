@@ -1,0 +1,309 @@
+"""The master's cycle: each tick six RPDOs, then one SYNC, then six TPDOs back.
+
+canopen's own SYNC producer runs on a timer thread with no ordering against
+the RPDOs (and ~1 ms of jitter), so the cycle sends both itself, as one burst
+the heartbeat producer cannot split. Everything that can go wrong is watched
+here: a TPDO late or missing, an EMCY, a statusword in fault or showing a
+following error, a heartbeat lost or one that says the node left OPERATIONAL.
+The first of these becomes a :class:`CycleFault` (node, code, meaning); the
+caller quick-stops all drives before it reports it.
+
+Two ways to receive. Wall clock: canopen's notifier thread calls the
+subscriptions and the cycle waits for the TPDOs with a timeout. Lockstep: the
+caller steps the drives (``stepper``) and the cycle then drains the bus in its
+own thread (``pump``), so a run is one thread and the same every time.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import canopen
+
+from hil.canmaster import frames
+from hil.canmaster import objects as od
+from hil.canmaster.bus import MasterNetwork
+
+
+class CycleFault(Exception):
+    def __init__(self, node: int, code: int, meaning: str) -> None:
+        super().__init__(f"node {node}: 0x{code:04X} {meaning}")
+        self.node, self.code, self.meaning = node, code, meaning
+
+
+CODE_PDO_TIMEOUT = 0x8250  # CiA 301 "RPDO timeout": the drive's TPDO is the master's RPDO
+CODE_HEARTBEAT = 0x8130
+CODE_COMMUNICATION = 0x8100
+CODE_GENERIC = 0x1000
+CODE_FOLLOWING = 0x8611
+
+
+@dataclass
+class CycleStats:
+    cycles: int = 0
+    syncs: int = 0
+    rpdos: int = 0
+    tpdos: int = 0
+    tpdo_duplicates: int = 0
+    malformed: int = 0
+    emcys: int = 0
+    heartbeats_sent: int = 0
+    wait_max_s: float = 0.0
+    wait_sum_s: float = 0.0
+    tpdo_missing: int = 0
+    faults: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        mean = self.wait_sum_s / self.cycles if self.cycles else 0.0
+        return {
+            "cycles": self.cycles, "syncs_sent": self.syncs, "rpdos_sent": self.rpdos,
+            "tpdos_received": self.tpdos, "tpdo_duplicates": self.tpdo_duplicates,
+            "tpdo_missing": self.tpdo_missing, "malformed_frames": self.malformed,
+            "emcys": self.emcys, "master_heartbeats_sent": self.heartbeats_sent,
+            "tpdo_wait_max_ms": 1000.0 * self.wait_max_s, "tpdo_wait_mean_ms": 1000.0 * mean,
+        }
+
+
+class Cycle:
+    """The PDO exchange with ``nodes`` and the watch over them."""
+
+    def __init__(self, network: MasterNetwork, nodes: dict[int, canopen.RemoteNode], period_s: float,
+                 *, master_id: int, heartbeat_period_s: float, heartbeat_timeout_s: float,
+                 tpdo_timeout_s: float, clock: Callable[[], float] = time.monotonic) -> None:
+        self.network = network
+        self.nodes = nodes
+        self.ids = list(nodes)
+        self.period_s = period_s
+        self.master_id = master_id
+        self.heartbeat_period_s = heartbeat_period_s
+        self.heartbeat_timeout_s = heartbeat_timeout_s
+        self.tpdo_timeout_s = tpdo_timeout_s
+        self._clock = clock
+        self.stepper: Callable[[float], None] | None = None  # lockstep: advance the drives
+        self.pump: Callable[[], None] | None = None  # lockstep: drain the bus here
+        self.sim_t = 0.0
+        self.stats = CycleStats()
+        self.burst_lock = threading.Lock()
+        self._cond = threading.Condition()
+        self._got: dict[int, frames.Tpdo1] = {}
+        self.last: dict[int, frames.Tpdo1] = {}
+        self.last_emcy: dict[int, frames.Emcy] = {}
+        self.hb_state: dict[int, int] = {}
+        self.hb_seen: dict[int, float] = {}
+        self.bootups: dict[int, int] = dict.fromkeys(self.ids, 0)
+        self.watch_heartbeat_state = False  # on once the nodes are OPERATIONAL
+        # Off until the drives are enabled: an EMCY from before (a drive that was in fault
+        # when we came) is history the enable's fault reset deals with.
+        self.watch_emcy = False
+        self._fault: CycleFault | None = None
+        self._next_hb = 0.0
+        self.last_targets: dict[int, int] = {}
+        for n, node in nodes.items():
+            network.expect_length(od.COB_TPDO1 + n, od.PDO_BYTES)
+            network.expect_length(od.COB_EMCY + n, 8)
+            network.expect_length(od.COB_HEARTBEAT + n, 1)
+            network.expect_length(od.COB_SDO_TX + n, 8)
+            network.subscribe(od.COB_TPDO1 + n, self._on_tpdo)
+            node.emcy.add_callback(self._emcy_callback(n))
+            node.nmt.add_heartbeat_callback(self._heartbeat_callback(n))
+
+    # -- time -----------------------------------------------------------------------------
+    @property
+    def lockstep(self) -> bool:
+        return self.stepper is not None
+
+    def now(self) -> float:
+        return self.sim_t if self.lockstep else self._clock()
+
+    # -- receiving ------------------------------------------------------------------------
+    def _on_tpdo(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        node = can_id - od.COB_TPDO1
+        sample = frames.parse_tpdo1(bytes(data))  # length checked before dispatch
+        with self._cond:
+            if node in self._got:
+                self.stats.tpdo_duplicates += 1  # keep the first: that one answered the SYNC
+                return
+            self._got[node] = sample
+            self.stats.tpdos += 1
+            if len(self._got) == len(self.ids):
+                self._cond.notify_all()
+
+    def _emcy_callback(self, node: int) -> Callable[[Any], None]:
+        def on_emcy(entry: Any) -> None:
+            code = int(entry.code)
+            emcy = frames.Emcy(code, int(entry.register), bytes(entry.data))
+            with self._cond:
+                self.stats.emcys += 1
+                if code & 0xFF00 == 0:
+                    return  # error reset / no error
+                self.last_emcy[node] = emcy
+                if not self.watch_emcy:
+                    return
+                self._set_fault(CycleFault(node, code, "EMCY: " + od.error_meaning(code, emcy.manufacturer)))
+        return on_emcy
+
+    def _heartbeat_callback(self, node: int) -> Callable[[int], None]:
+        def on_heartbeat(state: int) -> None:
+            with self._cond:
+                self.hb_seen[node] = self.now()
+                self.hb_state[node] = state
+                if state == od.HB_BOOTUP:
+                    self.bootups[node] += 1
+                if self.watch_heartbeat_state and state != od.HB_OPERATIONAL:
+                    name = od.NMT_STATE_NAMES.get(state, f"state 0x{state:02X}")
+                    self._set_fault(CycleFault(node, CODE_COMMUNICATION,
+                                               f"heartbeat reports {name}: the node left OPERATIONAL"))
+                self._cond.notify_all()
+        return on_heartbeat
+
+    def _set_fault(self, fault: CycleFault) -> None:
+        if self._fault is None:
+            self._fault = fault
+            self.stats.faults.append(str(fault))
+        self._cond.notify_all()
+
+    @property
+    def fault(self) -> CycleFault | None:
+        return self._fault
+
+    def raise_fault(self, fault: CycleFault) -> None:
+        with self._cond:
+            self._set_fault(fault)
+        raise fault
+
+    def wait_for(self, pred: Callable[[], bool], timeout_s: float) -> bool:
+        """Wall clock only: wait until ``pred()`` holds (checked on every callback)."""
+        with self._cond:
+            return self._cond.wait_for(pred, timeout_s)
+
+    # -- sending ----------------------------------------------------------------------------
+    def master_heartbeat(self) -> None:
+        with self.burst_lock:
+            self.network.send_frame(frames.heartbeat(self.master_id, od.HB_OPERATIONAL))
+            self.stats.heartbeats_sent += 1
+
+    def _send_burst(self, cws: Sequence[int], targets: Sequence[int]) -> None:
+        with self.burst_lock:
+            for n, cw, tgt in zip(self.ids, cws, targets, strict=True):
+                self.network.send_frame(frames.rpdo1(n, cw, tgt))
+                self.last_targets[n] = tgt
+            self.network.send_frame(frames.sync())
+        self.stats.rpdos += len(self.ids)
+        self.stats.syncs += 1
+
+    def _advance_lockstep(self) -> None:
+        assert self.stepper is not None and self.pump is not None
+        if self.sim_t + 1e-12 >= self._next_hb:
+            self.master_heartbeat()
+            self._next_hb = self.sim_t + self.heartbeat_period_s
+        self.stepper(self.period_s)
+        self.sim_t += self.period_s
+        self.pump()
+
+    # -- the exchange -------------------------------------------------------------------------
+    def check_heartbeats(self) -> None:
+        now = self.now()
+        for n in self.ids:
+            seen = self.hb_seen.get(n)
+            if seen is not None and now - seen > self.heartbeat_timeout_s:
+                self.raise_fault(CycleFault(
+                    n, CODE_HEARTBEAT, f"heartbeat lost: none for {1000 * (now - seen):.0f} ms "
+                    f"(timeout {1000 * self.heartbeat_timeout_s:.0f} ms)"))
+
+    def exchange(self, cws: Sequence[int], targets: Sequence[int], *, check: str = "run",
+                 timeout_s: float | None = None) -> dict[int, frames.Tpdo1]:
+        """One tick: RPDOs + SYNC out, every node's TPDO back (or a CycleFault).
+
+        ``check``: "run" (during motion: anything but OPERATION ENABLED, and a
+        following-error bit, is a fault), "enable" (a drive in FAULT is reported in
+        its statusword, not raised), "shutdown" (nothing raises; whatever came back).
+        """
+        lenient = check == "shutdown"
+        if self._fault is not None and not lenient:
+            raise self._fault
+        if not lenient:
+            self.check_heartbeats()
+        if self.pump is not None:
+            self.pump()  # what came since the last tick belongs to no SYNC of this one
+        with self._cond:
+            self._got = {}
+        t0 = time.perf_counter()
+        self._send_burst(cws, targets)
+        wait = self.tpdo_timeout_s if timeout_s is None else timeout_s
+        if self.lockstep:
+            self._advance_lockstep()
+            got = dict(self._got)
+        else:
+            with self._cond:
+                self._cond.wait_for(lambda: len(self._got) == len(self.ids)
+                                    or (self._fault is not None and not lenient), wait)
+                got = dict(self._got)
+        dt = time.perf_counter() - t0
+        st = self.stats
+        st.cycles += 1
+        st.wait_sum_s += dt
+        st.wait_max_s = max(st.wait_max_s, dt)
+        self.last.update(got)
+        if lenient:
+            return got
+        if self._fault is not None:
+            raise self._fault
+        missing = [n for n in self.ids if n not in got]
+        if missing:
+            st.tpdo_missing += len(missing)
+            why = self.network.receive_error
+            self.raise_fault(CycleFault(
+                missing[0], CODE_PDO_TIMEOUT,
+                f"TPDO1 for SYNC {st.syncs} {'missing' if self.lockstep else 'not within'}"
+                + ("" if self.lockstep else f" {1000 * wait:.1f} ms")
+                + f" (node(s) {', '.join(map(str, missing))} silent or frames lost)"
+                + (f"; receiving stopped: {why}" if why else "")))
+        for n in self.ids:
+            self._check_status(n, got[n].statusword, check)
+        return got
+
+    def _check_status(self, n: int, sw: int, check: str) -> None:
+        state = od.decode_statusword(sw)
+        if check != "run":
+            return
+        if state in (od.State402.FAULT, od.State402.FAULT_REACTION_ACTIVE):
+            emcy = self.last_emcy.get(n)
+            if emcy is not None:
+                self.raise_fault(CycleFault(n, emcy.code, "EMCY: " + od.error_meaning(emcy.code,
+                                                                                      emcy.manufacturer)))
+            if sw & od.SW_FOLLOWING_ERROR:
+                self.raise_fault(CycleFault(n, CODE_FOLLOWING, f"{od.error_meaning(CODE_FOLLOWING)} "
+                                            f"(statusword 0x{sw:04X}: {state.value}, bit 13; no EMCY "
+                                            "received)"))
+            self.raise_fault(CycleFault(n, CODE_GENERIC,
+                                        f"statusword 0x{sw:04X} shows {state.value}, no EMCY received"))
+        if sw & od.SW_FOLLOWING_ERROR:
+            self.raise_fault(CycleFault(n, CODE_FOLLOWING, f"{od.error_meaning(CODE_FOLLOWING)} "
+                                        f"(statusword 0x{sw:04X} bit 13)"))
+        if state is not od.State402.OPERATION_ENABLED:
+            self.raise_fault(CycleFault(n, CODE_GENERIC,
+                                        f"statusword 0x{sw:04X}: {state.value} during motion"))
+
+    def quick_stop(self) -> None:
+        """Quick stop to every drive (RPDO, then the SYNC that applies it); no wait for answers."""
+        targets = [self.last[n].position_counts if n in self.last else self.last_targets.get(n, 0)
+                   for n in self.ids]
+        self._send_burst([od.CW_QUICK_STOP] * len(self.ids), targets)
+        if self.lockstep:
+            self._advance_lockstep()
+
+    def statuses(self) -> tuple[str, ...]:
+        return tuple(od.decode_statusword(self.last[n].statusword).value if n in self.last else "unknown"
+                     for n in self.ids)
+
+    def restart_heartbeat_clock(self) -> None:
+        """On a change of time base (lockstep <-> wall): ages count from now."""
+        with self._cond:
+            now = self.now()
+            for n in self.hb_seen:
+                self.hb_seen[n] = now
+            self._next_hb = self.sim_t
