@@ -30,6 +30,7 @@ import numpy.typing as npt
 from hil.config import Config
 from hil.errors import WorkspaceError
 from hil.geometry import Platform
+from hil.kinematics import pose_jacobian
 from hil.mavlink.cue import CueState, MotionCue
 from hil.mavlink.frames import VehicleSample
 from trajectories import preflight
@@ -103,20 +104,22 @@ class LiveMotion:
         self.follow_for_s = duration_s
         self.neutral = np.asarray(platform.neutral_pose, dtype=np.float64)
         self.home = np.zeros(6)
+        self._vmax = config.actuator.max_speed_m_s
         zero = np.zeros(6)
         start = np.asarray(start_pose, dtype=np.float64)
         self._ramp: PoseTrajectory | None = None
         if _far(start, self.neutral):
             self._ramp = plan_move(start, zero, zero, self.neutral, config.planner,
                                    rate_hz=rate_hz, label="ramp-in", platform=platform)
-            preflight.require_ok(self._ramp, platform, rate_hz)
+            preflight.require_ok(self._ramp, platform, rate_hz, max_leg_speed_m_s=self._vmax)
         self.follow_start_s = self._ramp.duration_s if self._ramp is not None else 0.0
         # Planned now, so a descent that could not be flown refuses the run before
         # anything moves rather than at its end; the flown one starts from the
         # follower's exact state at the end of the park's move to neutral.
         self._nominal_descent = plan_move(self.neutral, zero, zero, self.home, config.planner,
                                           rate_hz=rate_hz, label="park", platform=platform)
-        preflight.require_ok(self._nominal_descent, platform, rate_hz)
+        preflight.require_ok(self._nominal_descent, platform, rate_hz,
+                             max_leg_speed_m_s=self._vmax)
         self.follower = Follower(config, platform, rate_hz, self.neutral)
 
         self._phase = "ramp-in" if self._ramp is not None else "follow"
@@ -142,6 +145,9 @@ class LiveMotion:
         self.max_err_rad = 0.0
         self.max_dev_m = 0.0
         self.max_dev_rad = 0.0
+        self.peak_leg_speed = 0.0
+        self.over_leg_limit_ticks = 0
+        self.over_actuator_ticks = 0
         self._feed_ok = False
         self._cue_state: CueState = cue.state
         self._last_sample_s: float | None = None
@@ -174,8 +180,8 @@ class LiveMotion:
         if self._phase == "ramp-in":
             assert self._ramp is not None
             if t_s < self.follow_start_s - _T_EPS:
-                # Keep the socket drained and the heartbeat going; motion from now
-                # would be stale by the time it is cued.
+                # Keep the socket drained and the heartbeat going; only the newest
+                # sample is kept, for the first tick of following.
                 s = self.feed.poll()
                 if s is not None:
                     self._pending = s
@@ -224,7 +230,7 @@ class LiveMotion:
             out = self.cue.step(sample if k == n - 1 else None, ok, self.period_s)
             aim = out.pose + out.vel * self.period_s + 0.5 * out.acc * self.period_s**2
             state = self.follower.update(out.pose, out.vel, out.acc)
-            self._track(state[0], aim)
+            self._track(state, aim)
             self.follow_ticks += 1
         self.catch_up_ticks += max(n - 1, 0)
         self._watch(t_s, ok, state)
@@ -297,7 +303,8 @@ class LiveMotion:
         self._park_stage = "descend"
         descent = plan_move(*here, self.home, limits, rate_hz=self.rate_hz, label="park",
                             platform=self.platform)
-        report = preflight.check(descent, self.platform, self.rate_hz)
+        report = preflight.check(descent, self.platform, self.rate_hz,
+                                 max_leg_speed_m_s=self._vmax)
         if not report.ok:  # pragma: no cover - at rest at neutral it is the nominal descent
             raise WorkspaceError(f"park: {report.describe()}")
         self._descent = descent
@@ -315,7 +322,8 @@ class LiveMotion:
         off = float(np.max(np.abs(state[0] - self.neutral)))
         return off <= NEUTRAL_TOL and _at_rest(state, NEUTRAL_TOL)
 
-    def _track(self, pose: Array, aim: Array) -> None:
+    def _track(self, state: State, aim: Array) -> None:
+        pose, vel, _ = state
         e = np.abs(pose - aim)
         self.max_err_m = max(self.max_err_m, float(e[:3].max()))
         self.max_err_rad = max(self.max_err_rad, float(e[3:].max()))
@@ -324,6 +332,14 @@ class LiveMotion:
         d = np.abs(pose - self.neutral)
         self.max_dev_m = max(self.max_dev_m, float(d[:3].max()))
         self.max_dev_rad = max(self.max_dev_rad, float(d[3:].max()))
+        # The follower keeps the pose limits (velocity, acceleration, jerk per axis),
+        # not the legs': a combined motion can ask a leg for more. Counted here so
+        # summary.json shows it; the planned phases are leg-limited and pre-flown.
+        _, jac = pose_jacobian(self.platform, pose[None, :])
+        leg = float(np.max(np.abs(jac[0] @ vel)))
+        self.peak_leg_speed = max(self.peak_leg_speed, leg)
+        self.over_leg_limit_ticks += leg > self.config.planner.max_leg_speed_m_s
+        self.over_actuator_ticks += leg > self._vmax
 
     def _watch(self, t_s: float, ok: bool, state: State) -> None:
         """Feed and cue transitions in run time, and how long the easing took."""
@@ -370,6 +386,9 @@ class LiveMotion:
             "tracking_rms_err_deg": math.degrees(math.sqrt(self._err_sq[1] / n)),
             "max_excursion_mm": self.max_dev_m * 1000.0,
             "max_excursion_deg": math.degrees(self.max_dev_rad),
+            "peak_leg_speed_m_s": self.peak_leg_speed,
+            "ticks_over_leg_limit": self.over_leg_limit_ticks,
+            "ticks_over_actuator_speed": self.over_actuator_ticks,
             "loss_to_neutral_s": [round(v, 6) for v in self.loss_to_neutral_s],
             "silence_to_neutral_s": [round(v, 6) for v in self.silence_to_neutral_s],
             "recovery_to_following_s": [round(v, 6) for v in self.recovery_to_following_s],

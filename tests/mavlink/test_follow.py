@@ -191,6 +191,11 @@ def test_follows_a_synthetic_flight_on_mirror(tmp_path: Path, platform: Platform
     dev = np.abs(poses(rows, "follow") - NEUTRAL)
     assert dev[:, :3].max() > 1e-3 or dev[:, 3:].max() > math.radians(0.05)  # it moved
     assert v.bridge_heartbeats >= 2  # and told the vehicle it is there
+    # The follow phase's own leg-speed account covers every tick the loop sent (and
+    # any it caught up), so it is at least what telemetry shows.
+    sent = max(abs(float(r[f"cmd_leg_speed{i}_m_s"])) for r in rows if r["phase"] == "follow"
+               for i in range(1, 7))
+    assert s["follow"]["peak_leg_speed_m_s"] >= sent * (1 - 1e-3)
 
 
 def test_feed_loss_eases_to_neutral_holds_and_fades_back_in(
