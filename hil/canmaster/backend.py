@@ -147,15 +147,16 @@ class CanBackend(Backend):
         """A reading at tick k is the TPDO sampled at SYNC k: the drive has just reached
         the setpoint of tick k-1 (one interpolation period), the servo sees it at its
         next 50 Hz PWM frame (half a frame on average) and closes on it with its own
-        time constant (the lead-screw plant's; the twin's servo lands within a step)."""
+        time constant (the lead-screw plant's, or the twin adapter's servo model)."""
         if self._state == "closed" and self._rate_hint is None:
             self._rate_hint = 1.0 / period_s  # the run loop asks before connect: its rate
         pwm_half = 0.5 / self.config.pwm.frequency_hz
         return period_s + pwm_half + self._servo_tau_s()
 
     def _servo_tau_s(self) -> float:
-        if self.twin:
-            return 0.0
+        tau = getattr(self.plant, "time_constant_s", None)  # the twin's servo model
+        if tau is not None:
+            return float(tau)
         spec = getattr(self.plant, "spec", None)
         if spec is not None:
             return float(spec.time_constant_s)
@@ -180,6 +181,10 @@ class CanBackend(Backend):
             self._open()
             assert self.network is not None and self.cycle is not None
             bringup.wait_for_bootup(self.network, self.cycle, self.cfg.bootup_timeout_s)
+            if self.lockstep:
+                # A drive samples its position in its own cycle: give the in-process ones one
+                # tick of time since boot-up (real ones have been running), or 0x6064 is stale.
+                self.cycle.wait_for(lambda: False, self.period_s)
             plan = bringup.DrivePlan.from_config(self.config, self.period_s)
             nodes = self._nodes()
             for n in self.ids:
@@ -189,8 +194,7 @@ class CanBackend(Backend):
             bringup.start_nodes(self.network, self.cycle,
                                 max(1.0, 3 * self.cfg.heartbeat_period_s + self.cfg.sdo_timeout_s))
             self.cycle.watch_heartbeat_state = True
-            if self.lockstep:
-                self._to_lockstep()
+            self.network.after_send = None  # from here on the cycle steps the drives itself
         except BaseException:
             self.close()
             raise
@@ -220,9 +224,19 @@ class CanBackend(Backend):
                            heartbeat_period_s=self.cfg.heartbeat_period_s,
                            heartbeat_timeout_s=self.cfg.heartbeat_timeout_s,
                            tpdo_timeout_s=tpdo_timeout)
-        net.start()
         if self.drives == "inprocess":
             self._start_drives()
+        if self.lockstep:
+            # One thread: the cycle steps the drives and drains the bus; in between, every
+            # frame sent (SDO, NMT) is answered at once, so the bring-up takes no wall time
+            # and leaves the drives in the same state every run.
+            self.cycle.stepper = self._step_drives
+            self.cycle.pump = self._pump
+            net.after_send = self._answer_now
+            return
+        net.start()
+        if self.group is not None:
+            self.group.start(tick_s=min(_DRIVE_TICK_S, self.period_s / 2))
         self._heartbeat = _MasterHeartbeat(self.cycle, self.cfg.heartbeat_period_s)
         self._heartbeat.start()
 
@@ -254,18 +268,6 @@ class CanBackend(Backend):
         if wrap is not None:
             bus = wrap(bus)
         self.group = DriveGroup(bus, self.ids, plant=plant, servo=servo)
-        self.group.start(tick_s=min(_DRIVE_TICK_S, self.period_s / 2))
-
-    def _to_lockstep(self) -> None:
-        """From the threads of the bring-up to one thread: the cycle steps and drains."""
-        assert self.network is not None and self.cycle is not None
-        if self._heartbeat is not None:
-            self._heartbeat.stop()
-        self.group.stop()
-        self.network.stop_notifier()
-        self.cycle.stepper = self._step_drives
-        self.cycle.pump = self._pump
-        self.cycle.restart_heartbeat_clock()
 
     def _pump(self) -> None:
         assert self.network is not None
@@ -279,15 +281,9 @@ class CanBackend(Backend):
         for _ in range(n):
             self.group.step(dt_s / n)
 
-    def _to_threads(self) -> None:
-        assert self.network is not None and self.cycle is not None
-        self.cycle.stepper = None
-        self.cycle.pump = None
-        self.network.start_notifier()
-        self.group.start(tick_s=min(_DRIVE_TICK_S, self.period_s / 2))
-        self.cycle.restart_heartbeat_clock()
-        if self._heartbeat is not None:
-            self._heartbeat.start()
+    def _answer_now(self) -> None:
+        self.group.step(0.0)
+        self._pump()
 
     # -- enable ---------------------------------------------------------------------------------
     def _need_cycle(self) -> Cycle:
@@ -440,11 +436,11 @@ class CanBackend(Backend):
                            in (od.State402.SWITCH_ON_DISABLED, od.State402.FAULT) for n in self.ids):
                         break
                     deadline = self._pace(deadline + self.period_s)
+            assert self.network is not None
             if self.lockstep:
-                self._to_threads()
+                self.network.after_send = self._answer_now
             if self._fault is None:
                 bringup.release_consumers(self._nodes())
-            assert self.network is not None
             for n in self.ids:
                 self.network.send_frame(frames.nmt(od.NMT_STOP, n))
             self._events.append("disabled (disable voltage), NMT stop")

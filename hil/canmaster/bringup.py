@@ -8,7 +8,6 @@ is walked afterwards by the cycle's own PDOs (see :mod:`hil.canmaster.backend`).
 from __future__ import annotations
 
 import struct
-import time
 from dataclasses import dataclass
 
 import canopen
@@ -99,12 +98,12 @@ def wait_for_bootup(network: MasterNetwork, cycle: Cycle, timeout_s: float) -> N
     """
     for n in cycle.ids:
         cycle.bootups[n] = 0
-    end = time.monotonic() + timeout_s
+    end = cycle.now() + timeout_s
     while True:
         pending = [n for n in cycle.ids if cycle.bootups[n] == 0]
         if not pending:
             return
-        left = end - time.monotonic()
+        left = end - cycle.now()
         if left <= 0:
             raise BackendError(f"can: no boot-up from node(s) {', '.join(map(str, pending))} within "
                                f"{timeout_s:g} s after NMT reset communication on "

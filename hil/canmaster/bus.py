@@ -24,7 +24,7 @@ import errno
 import threading
 import time
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -203,6 +203,10 @@ class MasterNetwork(canopen.Network):
         self._own_count: dict[tuple[int, bytes, bool], int] = {}
         self._own_lock = threading.Lock()
         self.malformed = 0
+        # Lockstep: called after every frame sent, so the in-process drives answer it (and
+        # the answer is dispatched) before a blocking canopen call waits for it.
+        self.after_send: Callable[[], None] | None = None
+        self._in_after_send = False
         self._lengths: dict[int, int] = {}
         self.listeners = [_Inbound(self, self.listeners[0])]  # type: ignore[list-item]
         # A short notifier cycle: stopping the notifier (lockstep hand-over) waits for it.
@@ -294,6 +298,12 @@ class MasterNetwork(canopen.Network):
             self.sent += 1
             if self.log is not None:
                 self.log(msg)
+        if self.after_send is not None and not self._in_after_send:
+            self._in_after_send = True
+            try:
+                self.after_send()
+            finally:
+                self._in_after_send = False
 
     def send_frame(self, frame: CanFrame) -> None:
         self.send_message(frame.cob_id, frame.data)

@@ -40,6 +40,7 @@ CODE_HEARTBEAT = 0x8130
 CODE_COMMUNICATION = 0x8100
 CODE_GENERIC = 0x1000
 CODE_FOLLOWING = 0x8611
+_WAIT_STEP_S = 0.001  # lockstep waits let time pass in steps of the drives' own tick
 
 
 @dataclass
@@ -176,9 +177,17 @@ class Cycle:
         raise fault
 
     def wait_for(self, pred: Callable[[], bool], timeout_s: float) -> bool:
-        """Wall clock only: wait until ``pred()`` holds (checked on every callback)."""
-        with self._cond:
-            return self._cond.wait_for(pred, timeout_s)
+        """Wait until ``pred()`` holds: on the wall clock for a callback to make it so; in
+        lockstep by letting the drives' time pass in 1 ms steps (up to ``timeout_s``)."""
+        if not self.lockstep:
+            with self._cond:
+                return self._cond.wait_for(pred, timeout_s)
+        end = self.sim_t + timeout_s
+        while not pred():
+            if self.sim_t >= end - 1e-12:
+                return False
+            self._tick_lockstep(min(_WAIT_STEP_S, end - self.sim_t))
+        return True
 
     # -- sending ----------------------------------------------------------------------------
     def master_heartbeat(self) -> None:
@@ -195,14 +204,17 @@ class Cycle:
         self.stats.rpdos += len(self.ids)
         self.stats.syncs += 1
 
-    def _advance_lockstep(self) -> None:
+    def _tick_lockstep(self, dt_s: float) -> None:
         assert self.stepper is not None and self.pump is not None
         if self.sim_t + 1e-12 >= self._next_hb:
             self.master_heartbeat()
             self._next_hb = self.sim_t + self.heartbeat_period_s
-        self.stepper(self.period_s)
-        self.sim_t += self.period_s
+        self.stepper(dt_s)
+        self.sim_t += dt_s
         self.pump()
+
+    def _advance_lockstep(self) -> None:
+        self._tick_lockstep(self.period_s)
 
     # -- the exchange -------------------------------------------------------------------------
     def check_heartbeats(self) -> None:

@@ -1,0 +1,127 @@
+"""``stewart-hil run test2 --backend can``: in lockstep and in real time against six
+virtual drives, the twin as their plant, and every tick counted in the CAN log."""
+
+from __future__ import annotations
+
+import bisect
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from hil.cli import main
+from hil.errors import EXIT_OK
+from tests.can.conftest import count_cycles, read_log
+
+# The keys every backend's summary.json carries (the mirror's run test checks the same).
+SUMMARY_KEYS = ("ticks", "rate_hz", "duration_s", "overruns", "late_p50_ms", "late_p99_ms",
+                "late_max_ms", "max_err_mm", "max_err_deg", "limit_violations",
+                "peak_leg_speed_m_s", "peak_leg_force_n", "faults", "backend", "backend_summary",
+                "tracking_latency_s", "exit_code", "trajectory", "clock")
+
+
+def _run(tmp_path: Path, channel: str, *extra: str, log: str = "can.log") -> tuple[dict[str, Any], Path]:
+    out = tmp_path / "run"
+    code = main(["run", "test2", "--backend", "can", "--channel", channel, "--out", str(out),
+                 "--can-log", str(out / log), "--quiet", *extra])
+    s = json.loads((out / "summary.json").read_text())
+    assert code == EXIT_OK, s["faults"]
+    return s, out
+
+
+def _legs(out: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    with (out / "telemetry.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    t = np.array([float(r["t_s"]) for r in rows])
+    cmd = np.array([[float(r[f"cmd_leg{i}_m"]) for i in range(1, 7)] for r in rows])
+    meas = np.array([[float(r[f"meas_leg{i}_m"]) for i in range(1, 7)] for r in rows])
+    return t, cmd, meas
+
+
+def _check_tracking(s: dict[str, Any], out: Path) -> float:
+    """Measured legs within one tick of the command: against the command one latency
+    earlier, every leg is closer than the largest distance a leg moves in one tick."""
+    t, cmd, meas = _legs(out)
+    one_tick = float(np.abs(np.diff(cmd, axis=0)).max())
+    lat = s["tracking_latency_s"]
+    worst = 0.0
+    for k in range(len(t)):
+        tq = t[k] - lat
+        if tq < t[0]:
+            continue
+        j = bisect.bisect_right(list(t), tq) - 1
+        w = 0.0 if j + 1 >= len(t) else (tq - t[j]) / (t[j + 1] - t[j])
+        ref = cmd[j] if j + 1 >= len(t) else cmd[j] + w * (cmd[j + 1] - cmd[j])
+        worst = max(worst, float(np.abs(meas[k] - ref).max()))
+    assert 0.0 < worst < one_tick, (worst, one_tick)
+    return worst
+
+
+def _check_log(s: dict[str, Any], out: Path, name: str) -> None:
+    msgs = read_log(out / name)
+    syncs, per_sync = count_cycles(msgs)
+    b = s["backend_summary"]
+    # Every cycle (enable, ramp-in, the run's ticks, disable) is six RPDOs, then one SYNC.
+    assert syncs == b["syncs_sent"] == b["cycles"]
+    assert per_sync == [6] * syncs
+    assert s["ticks"] <= syncs <= s["ticks"] + 3 + 5 + 10
+    tpdos = sum(1 for m in msgs if 0x181 <= m.arbitration_id <= 0x186)
+    assert tpdos == b["tpdos_received"] == 6 * syncs
+    assert b["can_log_frames"] == len(msgs) == b["frames_sent"] + b["frames_received"]
+
+
+def test_run_test2_lockstep(tmp_path: Path, channel: str) -> None:
+    s, out = _run(tmp_path, channel, "--clock", "sim")
+    for key in SUMMARY_KEYS:
+        assert key in s
+    assert s["backend"] == "can" and s["clock"] == "sim" and s["faults"] == []
+    assert s["ticks"] == 627 and s["overruns"] == 0 and s["limit_violations"] == 0
+    b = s["backend_summary"]
+    assert b["lockstep"] is True and b["fault"] is None and b["tpdo_missing"] == 0
+    assert b["bus_budget"]["worst_case_load"] == pytest.approx(0.0763)
+    _check_log(s, out, "can.log")
+    worst = _check_tracking(s, out)
+    assert s["max_err_mm"] < 1.0 and s["max_err_deg"] < 0.3
+    # Lockstep is deterministic: a second run gives the same telemetry.
+    again, out2 = _run(tmp_path / "again", channel, "--clock", "sim")
+    assert (out2 / "telemetry.csv").read_text() == (out / "telemetry.csv").read_text()
+    assert again["max_err_mm"] == s["max_err_mm"] and worst > 0
+
+
+def test_run_test2_wall_clock(tmp_path: Path, channel: str) -> None:
+    s, out = _run(tmp_path, channel, "--clock", "wall", log="can.asc")
+    b = s["backend_summary"]
+    assert s["clock"] == "wall" and b["lockstep"] is False and s["faults"] == []
+    assert s["ticks"] == 627 and b["tpdo_missing"] == 0
+    _check_log(s, out, "can.asc")
+    _check_tracking(s, out)
+    assert s["max_err_mm"] < 1.5
+    # The log replays with python-can's player (to a virtual bus; -v prints each frame).
+    r = subprocess.run([sys.executable, "-m", "can.player", "-v", "-i", "virtual", "-c", "replay",
+                        "--ignore-timestamps", "-g", "0", str(out / "can.asc")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert sum(1 for line in r.stdout.splitlines() if "ID:" in line) == len(read_log(out / "can.asc"))
+
+
+def test_run_with_the_twin_as_plant(tmp_path: Path, channel: str) -> None:
+    s, out = _run(tmp_path, channel, "--clock", "sim", "--twin", log="can.blf")
+    b = s["backend_summary"]
+    assert b["twin"] is True and s["faults"] == []
+    _check_log(s, out, "can.blf")
+    _check_tracking(s, out)
+    # The twin's loads come back: the legs carry the platform (34 kg), unsaturated, close
+    # to the rigid-body model's forces for the same motion.
+    assert s["peak_leg_force_n"] is not None and s["force_saturated_ticks"] == 0
+    assert abs(s["peak_leg_force_n"] - s["peak_leg_force_model_n"]) < 0.25 * s["peak_leg_force_model_n"]
+    assert b["max_constraint_gap_m"] < 1e-3
+    with (out / "telemetry.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    # The body's own pose (the twin's) agrees with the pose FK finds from the TPDO lengths.
+    worst = max(abs(float(r["body_x_m"]) - float(r["meas_x_m"])) for r in rows[10:])
+    assert worst < 1e-3
