@@ -32,7 +32,9 @@ from hil.errors import (
     EXIT_INTERRUPTED,
     EXIT_OK,
     DriveFault,
+    InputError,
     StewartError,
+    WorkspaceError,
 )
 from hil.geometry import Platform
 from hil.guard import Guard, GuardViolation
@@ -103,6 +105,7 @@ class Runner:
         self.faults: list[str] = []
         self.events: list[str] = []
         self._peaks = _Peaks()
+        self._source: object = None  # the main motion source, for its summary
 
     # -- one tick -------------------------------------------------------------------------
     def _command(self, t_s: float, pose: list[float], vel: list[float]) -> Setpoint:
@@ -178,6 +181,7 @@ class Runner:
             if start_pose is None:
                 raise StewartError("the measured legs at enable give no pose (FK did not converge)")
             source = self.source_factory(start_pose)
+            self._source = source
             planned = self._plan_dynamics(source)
             meas_guess: np.ndarray | None = start_pose
             state = (start_pose, np.zeros(6), np.zeros(6))
@@ -205,13 +209,16 @@ class Runner:
                 try:
                     pose, vel, acc = source.sample(t)
                     sp = self._command(t, [float(v) for v in pose], [float(v) for v in vel])
-                except GuardViolation as exc:
-                    self.faults.append(str(exc))
+                except (GuardViolation, InputError, WorkspaceError) as exc:
+                    # The guard refused the next setpoint, or the source could not give one
+                    # (a bad live target, a failed plan): nothing is sent for it.
+                    self.faults.append(str(exc) if isinstance(exc, GuardViolation)
+                                       else f"motion source at t={t:.3f} s: {exc}")
                     if stopping:
-                        self.events.append("guard refused the return path: immediate disable")
+                        self.events.append("the return path failed: immediate disable")
                         break
                     # Going on would be going further out: stop at the last pose sent, then home.
-                    stopped_by = "guard"
+                    stopped_by = "guard" if isinstance(exc, GuardViolation) else "source"
                     ret = self._return_from(state, t, moving=False)
                     if ret is None:
                         self.events.append("no return path inside the workspace: immediate disable")
@@ -338,4 +345,7 @@ class Runner:
             "clock": self.clock_name,
         }
         out["backend_summary"] = self.backend.summary()
+        source_summary = getattr(self._source, "summary", None)
+        if callable(source_summary):
+            out["source"] = source_summary()
         return out

@@ -220,3 +220,38 @@ def test_repeat_refuses_an_open_trajectory(config: Config, platform: Platform) -
     open_traj = plan_move(platform.neutral_pose, z, z, [0, 0, 0.05, 0, 0, 0], config.planner)
     with pytest.raises(InputError, match="cannot repeat"):
         plan_run(open_traj, config, platform, z, rate_hz=50.0, repeat=2)
+
+
+def test_a_failing_source_ends_in_a_return_home(config: Config, platform: Platform) -> None:
+    from hil.errors import InputError as Bad
+
+    traj = library.build("test2", config, platform)
+
+    class Flaky:
+        name = "flaky"
+
+        def __init__(self, start: np.ndarray) -> None:
+            self.inner = plan_run(traj, config, platform, start, rate_hz=50.0)
+
+        def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            if t > 4.0:
+                raise Bad("target pose: NaN in the feed")
+            return self.inner.sample(t)
+
+        def phase(self, t: float) -> str:
+            return self.inner.phase(t)
+
+        def finished(self, t: float) -> bool:
+            return self.inner.finished(t)
+
+        def summary(self) -> dict[str, str]:
+            return {"kind": "flaky"}
+
+    rec = _Recorder(config, platform)
+    result = Runner(config, platform, rec, SteppedClock(), Flaky, rate_hz=50.0).run()
+    s = result.summary
+    assert result.exit_code == EXIT_FAULT
+    assert s["stopped_by"] == "source"
+    assert s["faults"] == ["motion source at t=4.020 s: target pose: NaN in the feed"]
+    assert max(abs(x) for x in rec.sent[-1].stroke_m) < 1e-9  # home
+    assert s["source"] == {"kind": "flaky"}

@@ -1,0 +1,1 @@
+"""Soak runs, fault injection and the checks behind them (issue 9)."""
