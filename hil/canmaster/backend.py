@@ -175,6 +175,13 @@ class CanBackend(Backend):
         b = self.budget()
         if not b.ok:
             raise InputError(f"can: rate refused: {b.line()}")
+        step = self.config.actuator.max_speed_m_s * self.period_s
+        if step >= self.cfg.following_error_window_m:
+            # The drive refuses (faults on) a setpoint further from the last than its window.
+            raise InputError(f"can: rate refused: a leg at top speed moves {1000 * step:.1f} mm per tick "
+                             f"at {1 / self.period_s:g} Hz, not less than the following error window "
+                             f"({1000 * self.cfg.following_error_window_m:g} mm, "
+                             "[can] following_error_window_m)")
         t0 = time.monotonic()
         self._state = "connecting"
         try:

@@ -200,7 +200,7 @@ class MasterNetwork(canopen.Network):
         # Frames sent in the last _ECHO_WINDOW_S: their order (for expiry) and a count per
         # content (for an O(1) look-up on every received frame).
         self._own_order: deque[tuple[float, tuple[int, bytes, bool]]] = deque()
-        self._own_count: dict[tuple[int, bytes, bool], int] = {}
+        self._own: dict[tuple[int, bytes, bool], deque[float]] = {}
         self._own_lock = threading.Lock()
         self.malformed = 0
         # Lockstep: called after every frame sent, so the in-process drives answer it (and
@@ -252,26 +252,40 @@ class MasterNetwork(canopen.Network):
         self.connect()
 
     def _expire(self, now: float) -> None:
-        order, count = self._own_order, self._own_count
+        # Global order for expiry; per content, the send times not yet matched by an echo.
+        # A matched echo takes the oldest time of its content, so an expiring entry that
+        # was matched is no longer at the front of its content's queue.
+        order = self._own_order
         while order and now - order[0][0] > _ECHO_WINDOW_S:
-            _, key = order.popleft()
-            left = count.get(key, 0) - 1
-            if left > 0:
-                count[key] = left
-            else:
-                count.pop(key, None)
+            t, key = order.popleft()
+            times = self._own.get(key)
+            if times and times[0] <= t:
+                times.popleft()
+            if times is not None and not times:
+                del self._own[key]
+
+    def _register(self, key: tuple[int, bytes, bool]) -> float:
+        with self._own_lock:
+            now = time.monotonic()
+            self._expire(now)
+            self._own_order.append((now, key))
+            self._own.setdefault(key, deque()).append(now)
+            return now
+
+    def _unregister(self, key: tuple[int, bytes, bool], t: float) -> None:
+        with self._own_lock:
+            times = self._own.get(key)
+            if times and times[-1] == t:
+                times.pop()
 
     def is_echo(self, msg: can.Message) -> bool:
         key = (int(msg.arbitration_id), bytes(msg.data), bool(msg.is_remote_frame))
         with self._own_lock:
             self._expire(time.monotonic())
-            left = self._own_count.get(key, 0)
-            if left <= 0:
+            times = self._own.get(key)
+            if not times:
                 return False
-            if left == 1:
-                del self._own_count[key]
-            else:
-                self._own_count[key] = left - 1
+            times.popleft()
             self.echoes += 1
             return True
 
@@ -282,19 +296,18 @@ class MasterNetwork(canopen.Network):
                           is_remote_frame=remote, is_rx=False)
         if self.bus is None:
             raise BackendError("can: not connected to a bus")
+        key = (can_id, payload, remote)
         with self.send_lock:
+            # Registered before it goes out: on a loopback its echo may be back (and read by
+            # the notifier thread) before send() returns.
+            t_reg = self._register(key)
             try:
                 self.bus.send(msg)
             except can.CanError:
                 self.send_errors += 1
+                self._unregister(key, t_reg)
                 raise
             msg.timestamp = time.time()
-            key = (can_id, payload, remote)
-            with self._own_lock:
-                now = time.monotonic()
-                self._expire(now)
-                self._own_order.append((now, key))
-                self._own_count[key] = self._own_count.get(key, 0) + 1
             self.sent += 1
             if self.log is not None:
                 self.log(msg)

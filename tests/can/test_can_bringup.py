@@ -108,6 +108,11 @@ def test_rate_over_the_bus_budget_is_refused(backend_factory: Callable[..., CanB
     assert not backend_factory(bitrate=125_000, rate_hz=60.0).budget().ok
 
 
+def test_rate_too_slow_for_the_following_window(backend_factory: Callable[..., CanBackend]) -> None:
+    with pytest.raises(InputError, match=r"moves 20\.0 mm per tick at 5 Hz, not less than the following"):
+        backend_factory(rate_hz=5.0).connect()
+
+
 @pytest.mark.parametrize(("options", "needle"), [
     ({"twin": True, "drives": "external", "interface": "udp_multicast"}, "--twin needs"),
     ({"drives": "external", "interface": "udp_multicast"}, "--clock sim steps the drives"),
