@@ -13,7 +13,7 @@ leaves the drives to their heartbeat consumers, which stop them.
 Options: ``interface``, ``channel``, ``bitrate``, ``can_log`` (FILE: .asc, .blf,
 .log), ``drives`` ("inprocess" | "external"), ``twin`` (bool), ``clock``
 ("wall" | "sim": lockstep, the backend steps the in-process drives), and
-``rate_hz``. Tests may also pass ``plant`` (a firmware_proto Plant),
+``rate_hz``. The bench passes ``beyond_bus_budget``; tests may also pass ``plant`` (a firmware_proto Plant),
 ``start_stroke_m`` and ``drive_bus_wrap`` (a callable around the drives' bus).
 """
 
@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -45,6 +46,7 @@ COUNTS_PER_M = 1_000_000  # the drives' position unit: 1 count = 1 um of stroke
 _TRUE = ("1", "true", "yes", "on")
 _ENABLE_CYCLES = 40
 _DISABLE_CYCLES = 10
+_SWITCH_INTERVAL_S = 0.0002
 _DRIVE_TICK_S = 0.001  # the in-process drives' time step (their thread's tick)
 
 
@@ -122,6 +124,7 @@ class CanBackend(Backend):
         self.plant: Any = None
         self._drive_bus: can.BusABC | None = None
         self._heartbeat: _MasterHeartbeat | None = None
+        self._switch_interval: float | None = None
         self._log: TrafficLog | None = None
         self._state = "closed"
         self._enable_counts: dict[int, int] = {}
@@ -173,7 +176,9 @@ class CanBackend(Backend):
         if self._state != "closed":
             raise BackendError(f"can: connect in state {self._state}")
         b = self.budget()
-        if not b.ok:
+        # The software bench measures the master beyond what a real bus could carry (the
+        # virtual bus has no bit rate); it says so in its figures.
+        if not b.ok and not _flag(self.options.get("beyond_bus_budget", False)):
             raise InputError(f"can: rate refused: {b.line()}")
         step = self.config.actuator.max_speed_m_s * self.period_s
         if step >= self.cfg.following_error_window_m:
@@ -241,6 +246,11 @@ class CanBackend(Backend):
             self.cycle.pump = self._pump
             net.after_send = self._answer_now
             return
+        if self.group is not None and self._switch_interval is None:
+            # Master, receiver and drives share one interpreter: at CPython's default 5 ms
+            # switch interval a busy thread holds the others' replies back by milliseconds.
+            self._switch_interval = sys.getswitchinterval()
+            sys.setswitchinterval(_SWITCH_INTERVAL_S)
         net.start()
         if self.group is not None:
             self.group.start(tick_s=min(_DRIVE_TICK_S, self.period_s / 2))
@@ -475,6 +485,9 @@ class CanBackend(Backend):
             self._drive_bus = None
         if self._log is not None:
             self._log.stop()
+        if self._switch_interval is not None:
+            sys.setswitchinterval(self._switch_interval)
+            self._switch_interval = None
         close_plant = getattr(self.plant, "close", None)
         if close_plant is not None:
             with contextlib.suppress(Exception):
