@@ -57,6 +57,11 @@ test: firmware-test lint pytest test-vcan
 bench: install firmware
 	$(BIN)/stewart-hil bench --json $(OUT)/bench.json
 
+# One hour simulated (at the bus budget's highest rate on the drives, 1 kHz on the twin)
+# and ten minutes of wall-clock time at 50 Hz: see docs/reliability.md.
+soak: install firmware
+	$(BIN)/stewart-hil soak --out $(OUT)/soak
+
 # A longer libFuzzer run on the firmware's frame handler (the short one is in `make test`).
 fuzz: sysdeps
 	$(MAKE) -C firmware_proto fuzz

@@ -88,6 +88,7 @@ class Runner:
         progress: Callable[[float, float | None, str], None] | None = None,
         clock_name: str = "",
         on_tick: Callable[[int, float], None] | None = None,
+        slim_telemetry: bool = False,
     ) -> None:
         self.config = config
         self.platform = platform
@@ -100,6 +101,7 @@ class Runner:
         self.progress = progress
         self.clock_name = clock_name
         self.on_tick = on_tick  # test hook: called before each tick's work (e.g. inject a stall)
+        self.slim_telemetry = slim_telemetry
         self.guard = Guard(platform)
         self.mass = MassModel.from_config(config)
         self.faults: list[str] = []
@@ -167,7 +169,8 @@ class Runner:
         period = 1.0 / self.rate_hz
         sched = Scheduler(self.clock, self.rate_hz, max_skip=self.config.scheduler.max_skip,
                           warn_interval_s=self.config.scheduler.warn_interval_s, warn=log.warning)
-        telemetry = TelemetryWriter(self.out_dir / "telemetry.csv" if self.out_dir else None)
+        telemetry = TelemetryWriter(self.out_dir / "telemetry.csv" if self.out_dir else None,
+                                    slim=self.slim_telemetry)
         track = TrackingError(self.backend.latency_s(period))
         exit_code = EXIT_OK
         stopped_by: str | None = None

@@ -37,24 +37,38 @@ COLUMNS: tuple[str, ...] = (
 )
 
 
+# ``--telemetry slim``: what a long soak needs to account for every setpoint, at a
+# tenth of the size (an hour at 1 kHz in full would be gigabytes).
+SLIM: tuple[str, ...] = ("t_s", "late_ms", "phase", "skipped", *(f"cmd_stroke{i}_m" for i in LEGS))
+_SLIM_INDEX = tuple(COLUMNS.index(c) for c in SLIM)
+_EXACT = frozenset(COLUMNS.index(f"cmd_stroke{i}_m") for i in LEGS)
+_EXACT_SLIM = frozenset(SLIM.index(f"cmd_stroke{i}_m") for i in LEGS)
+
+
 class TelemetryWriter:
     """Writes rows as they come; ``None`` or NaN becomes an empty cell."""
 
-    def __init__(self, path: Path | None) -> None:
+    def __init__(self, path: Path | None, slim: bool = False) -> None:
         self._fh: io.TextIOWrapper | None = None
         self.rows = 0
+        self.slim = slim
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
             self._fh = path.open("w", newline="", encoding="utf-8", buffering=1 << 16)
             self._csv = csv.writer(self._fh)
-            self._csv.writerow(COLUMNS)
+            self._csv.writerow(SLIM if slim else COLUMNS)
 
     def write(self, values: Sequence[Any]) -> None:
         self.rows += 1
         if self._fh is None:
             return
+        exact = _EXACT_SLIM if self.slim else _EXACT
+        if self.slim:
+            values = [values[i] for i in _SLIM_INDEX]
+        # The strokes sent keep every digit: soaks account for them to the drive count.
         self._csv.writerow(["" if v is None or (isinstance(v, float) and math.isnan(v))
-                            else (f"{v:.9g}" if isinstance(v, float) else v) for v in values])
+                            else ((repr(v) if k in exact else f"{v:.9g}") if isinstance(v, float)
+                                  else v) for k, v in enumerate(values)])
 
     def close(self) -> None:
         if self._fh is not None:

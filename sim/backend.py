@@ -62,7 +62,11 @@ class SimBackend(Backend):
             self.physics_hz = float(hz) if hz is not None else float(config.sim.physics_hz)
         except (TypeError, ValueError):
             raise BackendError(f"sim option physics_hz={hz!r}: must be a number (Hz)") from None
-        self.period_s = 1.0 / config.scheduler.rate_hz
+        rate = options.get("rate_hz")  # the run's tick rate, when it is not the config's
+        try:
+            self.period_s = 1.0 / (float(rate) if rate is not None else config.scheduler.rate_hz)
+        except (TypeError, ValueError, ZeroDivisionError):
+            raise BackendError(f"sim option rate_hz={rate!r}: must be a number > 0 (Hz)") from None
         self.twin: Twin | None = None
         self.shaper: CommandShaper | None = None
         self._enabled = False

@@ -79,13 +79,15 @@ def run(args: argparse.Namespace) -> int:
             motions.append(motion)
             return motion
 
-        backend = create_backend(args.backend, config, platform,
-                                 backend_options(args, str(out_dir) if out_dir else None))
+        options = backend_options(args, str(out_dir) if out_dir else None)
+        options["rate_hz"] = rate
+        backend = create_backend(args.backend, config, platform, options)
         progress = Progress("follow", getattr(args, "quiet", False))
         flag = StopFlag()
         with stop_on_signals(flag):
             runner = Runner(config, platform, backend, clock, factory, rate_hz=rate,
-                            out_dir=out_dir, stop=flag, progress=progress, clock_name=args.clock)
+                            out_dir=out_dir, stop=flag, progress=progress, clock_name=args.clock,
+                            slim_telemetry=getattr(args, "telemetry", "full") == "slim")
             result = runner.run()
         progress.done()
         s = result.summary

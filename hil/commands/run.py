@@ -53,13 +53,15 @@ def run_trajectory(
             preflight.require_ok(ph.trajectory, platform, rate, max_leg_speed_m_s=vmax)
         return motion
 
-    backend = create_backend(args.backend, config, platform,
-                             backend_options(args, str(out_dir) if out_dir else None))
+    options = backend_options(args, str(out_dir) if out_dir else None)
+    options["rate_hz"] = rate
+    backend = create_backend(args.backend, config, platform, options)
     progress = Progress(label or name, getattr(args, "quiet", False))
     flag = StopFlag()
     with stop_on_signals(flag):
         runner = Runner(config, platform, backend, make_clock(args.clock), source, rate_hz=rate,
-                        out_dir=out_dir, stop=flag, progress=progress, clock_name=args.clock)
+                        out_dir=out_dir, stop=flag, progress=progress, clock_name=args.clock,
+                            slim_telemetry=getattr(args, "telemetry", "full") == "slim")
         result = runner.run()
     progress.done()
     result.summary["trajectory"] = name

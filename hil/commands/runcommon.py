@@ -32,6 +32,8 @@ def add_backend_arguments(p: argparse.ArgumentParser, default_backend: str = "mi
     p.add_argument("--clock", choices=["wall", "sim"], default="wall",
                    help="wall: real time; sim: stepped, faster than real time, same results")
     p.add_argument("--out", metavar="DIR", help="write telemetry.csv and summary.json here")
+    p.add_argument("--telemetry", choices=["full", "slim"], default="full",
+                   help="slim: time, lateness, phase and the strokes sent only (long soaks)")
     g = p.add_argument_group("can backend")
     g.add_argument("--interface", help="python-can interface (default: [can] interface)")
     g.add_argument("--channel", help="python-can channel")

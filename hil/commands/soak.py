@@ -1,0 +1,67 @@
+"""``stewart-hil soak``: long runs of the whole chain; limits, setpoint accounting, memory, lateness."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from hil.commands.common import config_and_platform
+from hil.errors import EXIT_FAULT, EXIT_OK, InputError
+from hil.reliability.soak import plan_parts, run_part, soak_ok
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--sim-s", type=float, default=3600.0, help="simulated seconds per stepped part")
+    p.add_argument("--sim-rate", type=float, default=1000.0, help="rate of the twin-only part (Hz)")
+    p.add_argument("--can-rate", type=float, help="rate of the drives part (default: the highest "
+                   "the bus budget allows, ≤ 1 kHz)")
+    p.add_argument("--wall-s", type=float, default=600.0, help="wall-clock seconds (spiral + feed)")
+    p.add_argument("--wall-rate", type=float, default=50.0, help="rate of the wall-clock parts (Hz)")
+    p.add_argument("--only", metavar="A,B", help="parts: sim-can, sim-twin, wall-spiral, wall-follow")
+    p.add_argument("--out", default="out/soak", help="output directory")
+
+
+def _row(r: dict[str, Any]) -> str:
+    wire = r.get("wire")
+    w = "n/a" if wire is None else ("ok" if wire["ok"] else
+                                    f"lost {wire['lost']} dup {wire['duplicated']} wrong {wire['wrong']}")
+    def f(key: str, fmt: str) -> str:
+        v = r.get(key)
+        return "n/a" if v is None else fmt.format(v)
+    return (f"{r['part']:<12} exit {r['exit_code']!s:<3} ticks {f('ticks', '{:d}'):>8}  "
+            f"sim {f('duration_s', '{:.0f}'):>5} s  wall {r['wall_s']:.0f} s  "
+            f"late p99 {f('late_p99_ms', '{:.3f}')} ms max {f('late_max_ms', '{:.2f}')} ms  "
+            f"overruns {f('overruns', '{:d}')}  violations {f('limit_violations', '{:d}')}  "
+            f"wire {w}  RSS {f('rss_start_mb', '{:.1f}')} → {f('rss_end_mb', '{:.1f}')} MB")
+
+
+def run(args: argparse.Namespace) -> int:
+    config, platform = config_and_platform(args)
+    for key in ("sim_s", "sim_rate", "wall_s", "wall_rate"):
+        v = getattr(args, key)
+        if not v > 0:
+            raise InputError(f"--{key.replace('_', '-')} {v!r}: must be > 0")
+    out = Path(args.out)
+    parts = plan_parts(config, platform, out, sim_s=args.sim_s, sim_rate_hz=args.sim_rate,
+                       can_rate_hz=args.can_rate, wall_s=args.wall_s, wall_rate_hz=args.wall_rate)
+    if args.only:
+        wanted = {p.strip() for p in args.only.split(",")}
+        unknown = wanted - {p.name for p in parts}
+        if unknown:
+            raise InputError(f"--only: unknown part {sorted(unknown)[0]!r}; allowed: "
+                             f"{', '.join(p.name for p in parts)}")
+        parts = [p for p in parts if p.name in wanted]
+    results = []
+    for part in parts:
+        print(f"soak: {part.name} ...", flush=True)
+        timeout = (3.0 * args.sim_s if part.name.startswith("sim") else args.wall_s) + 300.0
+        r = run_part(part, timeout)
+        results.append(r)
+        print("  " + _row(r), flush=True)
+    ok = soak_ok(results)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "soak.json").write_text(json.dumps({"ok": ok, "parts": results}, indent=2) + "\n")
+    print(f"soak {'passed' if ok else 'FAILED'}; wrote {out / 'soak.json'}")
+    return EXIT_OK if ok else EXIT_FAULT

@@ -1,0 +1,207 @@
+"""``stewart-hil soak``: long runs through the whole chain, with the accounting a soak needs.
+
+Each part runs the real command line in its own process (as a user would),
+while this process samples the child's memory. Afterwards the CAN log is read
+back and every setpoint in the telemetry is found on the wire, once, in its
+own SYNC cycle (:mod:`hil.reliability.wire`).
+
+Parts (durations and rates are parameters; the defaults are the issue's):
+
+* ``sim-can``: the spiral, repeated, on six virtual drives with the twin as their
+  plant, stepped clock, for ``sim_s`` of simulated time at ``can_rate_hz`` (1 kHz
+  is over the bus budget at 1 Mbit/s; the highest rate under 70 % is used).
+* ``sim-twin``: the same on the twin alone at ``sim_rate_hz`` (1 kHz).
+* ``wall-spiral`` and ``wall-follow``: ``wall_s`` of wall-clock time at 50 Hz, half
+  the spiral, half a MAVLink feed with turbulence from the bundled sender, both on
+  the drives with the twin.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from hil.config import Config
+from hil.geometry import Platform
+from hil.reliability.wire import WireCheck, compare
+
+CLI = [sys.executable, "-m", "hil.cli"]
+
+
+@dataclass(frozen=True)
+class Part:
+    name: str
+    argv: list[str]
+    out: Path
+    can_log: Path | None
+    sender: list[str] | None = None
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _rss_kb(pid: int) -> tuple[int, int] | None:
+    """(VmRSS, VmHWM) of a live process, in kB."""
+    try:
+        text = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return None
+    vals = {}
+    for line in text.splitlines():
+        k, _, v = line.partition(":")
+        if k in ("VmRSS", "VmHWM"):
+            vals[k] = int(v.split()[0])
+    if len(vals) < 2:
+        return None
+    return vals["VmRSS"], vals["VmHWM"]
+
+
+def _telemetry_counts(path: Path) -> list[tuple[int, ...]]:
+    out = []
+    with path.open(newline="") as fh:
+        for row in csv.DictReader(fh):
+            out.append(tuple(round(float(row[f"cmd_stroke{i}_m"]) * 1_000_000) for i in range(1, 7)))
+    return out
+
+
+def _wire_frames(path: Path) -> Iterator[tuple[int, bytes]]:
+    import can
+
+    for msg in can.LogReader(str(path)):
+        if not msg.is_error_frame and not msg.is_remote_frame:
+            yield int(msg.arbitration_id), bytes(msg.data)
+
+
+def check_wire(can_log: Path, telemetry: Path, nodes: tuple[int, ...]) -> WireCheck:
+    return compare(_wire_frames(can_log), _telemetry_counts(telemetry), nodes)
+
+
+def run_part(part: Part, timeout_s: float) -> dict[str, Any]:
+    part.out.mkdir(parents=True, exist_ok=True)
+    sender = None
+    if part.sender is not None:
+        sender = subprocess.Popen(part.sender, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    t0 = time.monotonic()
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    # Output to files, not pipes: an hour of throttled warnings would fill a pipe and stall it.
+    out_f = (part.out / "stdout.txt").open("w")
+    err_f = (part.out / "stderr.txt").open("w")
+    proc = subprocess.Popen(part.argv, stdout=out_f, stderr=err_f, text=True, env=env)
+    samples: list[tuple[float, int]] = []
+    hwm = 0
+    while proc.poll() is None:
+        if time.monotonic() - t0 > timeout_s:
+            proc.kill()
+            break
+        r = _rss_kb(proc.pid)
+        if r is not None:
+            samples.append((time.monotonic() - t0, r[0]))
+            hwm = max(hwm, r[1])
+        time.sleep(0.25)
+    proc.wait()
+    out_f.close()
+    err_f.close()
+    err = (part.out / "stderr.txt").read_text()
+    wall = time.monotonic() - t0
+    if sender is not None:
+        sender.terminate()
+        sender.wait(timeout=10)
+    result: dict[str, Any] = {"part": part.name, "exit_code": proc.returncode, "wall_s": wall}
+    summary_path = part.out / "summary.json"
+    if summary_path.exists():
+        s = json.loads(summary_path.read_text())
+        for key in ("ticks", "rate_hz", "duration_s", "overruns", "skipped", "late_p50_ms",
+                    "late_p99_ms", "late_max_ms", "max_err_mm", "max_err_deg", "limit_violations",
+                    "guard_refusals", "faults", "backend", "clock"):
+            result[key] = s.get(key)
+    else:
+        result["stderr"] = err.strip().splitlines()[-3:]
+    # Memory: the peak over the run's second tenth (after start-up) against the peak
+    # over its last three tenths; a leak shows as the second growing with the run.
+    if samples:
+        def peak(lo: float, hi: float) -> float:
+            window = [kb for t, kb in samples if lo * wall <= t <= hi * wall]
+            return max(window or [samples[-1][1]]) / 1024
+
+        result["rss_start_mb"] = peak(0.1, 0.2)
+        result["rss_end_mb"] = peak(0.7, 0.95)
+        result["rss_peak_mb"] = hwm / 1024
+    if part.can_log is not None and part.can_log.exists() and (part.out / "telemetry.csv").exists():
+        from hil.config import load_config
+
+        chk = check_wire(part.can_log, part.out / "telemetry.csv", load_config().can.node_ids)
+        result["wire"] = {"ok": chk.ok, "ticks": chk.ticks, "cycles": chk.cycles,
+                          "matched": chk.matched, "lost": chk.lost, "duplicated": chk.duplicated,
+                          "wrong": chk.wrong, "lost_frames": chk.lost_frames,
+                          "duplicated_frames": chk.duplicated_frames,
+                          "extra_cycles_before": chk.extra_cycles_before,
+                          "extra_cycles_after": chk.extra_cycles_after,
+                          "first_problem": chk.first_problem}
+    return result
+
+
+def highest_can_rate(config: Config) -> float:
+    """The highest 50 Hz step at or under 1 kHz within the bus budget."""
+    from hil.canmaster.busload import budget
+
+    b = budget(50.0, config.can.bitrate, n_drives=len(config.can.node_ids),
+               heartbeat_period_s=config.can.heartbeat_period_s, limit=config.can.max_bus_load)
+    return float(max(50.0, min(1000.0, 50.0 * math.floor(b.max_rate_hz / 50.0))))
+
+
+def plan_parts(config: Config, platform: Platform, out: Path, *, sim_s: float, sim_rate_hz: float,
+               can_rate_hz: float | None, wall_s: float, wall_rate_hz: float) -> list[Part]:
+    from trajectories import library
+
+    spiral_s = library.build("spiral", config, platform).duration_s
+    can_rate = can_rate_hz or highest_can_rate(config)
+    parts = []
+    reps = max(1, math.ceil(sim_s / spiral_s))
+    for name, backend, rate in (("sim-can", "can", can_rate), ("sim-twin", "sim", sim_rate_hz)):
+        d = out / name
+        log = d / "can.log" if backend == "can" else None
+        argv = [*CLI, "run", "spiral", "--repeat", str(reps), "--clock", "sim", "--rate", str(rate),
+                "--backend", backend, "--out", str(d), "--telemetry", "slim", "--quiet"]
+        if backend == "can":
+            argv += ["--twin", "--can-log", str(log)]
+        parts.append(Part(name, argv, d, log))
+    half = wall_s / 2
+    d = out / "wall-spiral"
+    reps = max(1, math.ceil(half / spiral_s))
+    parts.append(Part("wall-spiral", [
+        *CLI, "run", "spiral", "--repeat", str(reps), "--clock", "wall", "--rate", str(wall_rate_hz),
+        "--backend", "can", "--twin", "--can-log", str(d / "can.log"), "--out", str(d), "--quiet",
+    ], d, d / "can.log"))
+    d = out / "wall-follow"
+    port = _free_udp_port()
+    parts.append(Part("wall-follow", [
+        *CLI, "follow", f"udpin:127.0.0.1:{port}", "--duration", f"{half:g}", "--rate",
+        str(wall_rate_hz), "--backend", "can", "--twin", "--can-log", str(d / "can.log"),
+        "--out", str(d), "--quiet",
+    ], d, d / "can.log", sender=[
+        sys.executable, "-m", "hil.mavlink.sender", "--connection", f"udpout:127.0.0.1:{port}",
+        "--duration", f"{half + 30:g}",
+    ]))
+    return parts
+
+
+def soak_ok(results: list[dict[str, Any]]) -> bool:
+    for r in results:
+        if r.get("exit_code") != 0 or r.get("limit_violations") != 0:
+            return False
+        if "wire" in r and not r["wire"]["ok"]:
+            return False
+    return True
