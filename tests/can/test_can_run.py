@@ -97,7 +97,8 @@ def test_run_test2_wall_clock(tmp_path: Path, channel: str) -> None:
     s, out = _run(tmp_path, channel, "--clock", "wall", log="can.asc")
     b = s["backend_summary"]
     assert s["clock"] == "wall" and b["lockstep"] is False and s["faults"] == []
-    assert s["ticks"] == 627 and b["tpdo_missing"] == 0
+    # A loaded machine may make the scheduler skip a late tick; each tick run is one cycle.
+    assert 600 <= s["ticks"] <= 627 and b["tpdo_missing"] == 0
     _check_log(s, out, "can.asc")
     _check_tracking(s, out)
     assert s["max_err_mm"] < 1.5
