@@ -23,7 +23,7 @@ class CanConfig:
     following_error_timeout_s: float = 0.05
     max_bus_load: float = 0.70
     master_node_id: int = 127
-    tpdo_timeout_periods: float = 0.5
+    tpdo_timeout_periods: float = 0.8
     ramp_in_s: float = 0.1
 
     def __post_init__(self) -> None:

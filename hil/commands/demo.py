@@ -28,7 +28,9 @@ DEMO_TRAJECTORIES = ("test1-fit", "test2", "spiral")
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_backend_arguments(p, default_backend="auto")
-    p.set_defaults(out="out/demo")
+    # Lockstep by default: the demo is the same every time and takes seconds; --clock wall
+    # runs it in real time, as on hardware.
+    p.set_defaults(out="out/demo", clock="sim")
     p.add_argument("--dof", type=int, choices=[3, 6], default=6, help=argparse.SUPPRESS)
     # "auto" picks the best backend present; the choices come from the registry plus auto.
     for action in p._actions:

@@ -123,15 +123,30 @@ def run_part(part: Part, timeout_s: float) -> dict[str, Any]:
     summary_path = part.out / "summary.json"
     if summary_path.exists():
         s = json.loads(summary_path.read_text())
-        for key in ("ticks", "rate_hz", "duration_s", "overruns", "skipped", "late_p50_ms",
-                    "late_p99_ms", "late_max_ms", "max_err_mm", "max_err_deg", "limit_violations",
-                    "guard_refusals", "faults", "backend", "clock"):
+        for key in (
+            "ticks",
+            "rate_hz",
+            "duration_s",
+            "overruns",
+            "skipped",
+            "late_p50_ms",
+            "late_p99_ms",
+            "late_max_ms",
+            "max_err_mm",
+            "max_err_deg",
+            "limit_violations",
+            "guard_refusals",
+            "faults",
+            "backend",
+            "clock",
+        ):
             result[key] = s.get(key)
     else:
         result["stderr"] = err.strip().splitlines()[-3:]
     # Memory: the peak over the run's second tenth (after start-up) against the peak
     # over its last three tenths; a leak shows as the second growing with the run.
     if samples:
+
         def peak(lo: float, hi: float) -> float:
             window = [kb for t, kb in samples if lo * wall <= t <= hi * wall]
             return max(window or [samples[-1][1]]) / 1024
@@ -143,13 +158,20 @@ def run_part(part: Part, timeout_s: float) -> dict[str, Any]:
         from hil.config import load_config
 
         chk = check_wire(part.can_log, part.out / "telemetry.csv", load_config().can.node_ids)
-        result["wire"] = {"ok": chk.ok, "ticks": chk.ticks, "cycles": chk.cycles,
-                          "matched": chk.matched, "lost": chk.lost, "duplicated": chk.duplicated,
-                          "wrong": chk.wrong, "lost_frames": chk.lost_frames,
-                          "duplicated_frames": chk.duplicated_frames,
-                          "extra_cycles_before": chk.extra_cycles_before,
-                          "extra_cycles_after": chk.extra_cycles_after,
-                          "first_problem": chk.first_problem}
+        result["wire"] = {
+            "ok": chk.ok,
+            "ticks": chk.ticks,
+            "cycles": chk.cycles,
+            "matched": chk.matched,
+            "lost": chk.lost,
+            "duplicated": chk.duplicated,
+            "wrong": chk.wrong,
+            "lost_frames": chk.lost_frames,
+            "duplicated_frames": chk.duplicated_frames,
+            "extra_cycles_before": chk.extra_cycles_before,
+            "extra_cycles_after": chk.extra_cycles_after,
+            "first_problem": chk.first_problem,
+        }
     return result
 
 
@@ -157,13 +179,27 @@ def highest_can_rate(config: Config) -> float:
     """The highest 50 Hz step at or under 1 kHz within the bus budget."""
     from hil.canmaster.busload import budget
 
-    b = budget(50.0, config.can.bitrate, n_drives=len(config.can.node_ids),
-               heartbeat_period_s=config.can.heartbeat_period_s, limit=config.can.max_bus_load)
+    b = budget(
+        50.0,
+        config.can.bitrate,
+        n_drives=len(config.can.node_ids),
+        heartbeat_period_s=config.can.heartbeat_period_s,
+        limit=config.can.max_bus_load,
+    )
     return float(max(50.0, min(1000.0, 50.0 * math.floor(b.max_rate_hz / 50.0))))
 
 
-def plan_parts(config: Config, platform: Platform, out: Path, *, sim_s: float, sim_rate_hz: float,
-               can_rate_hz: float | None, wall_s: float, wall_rate_hz: float) -> list[Part]:
+def plan_parts(
+    config: Config,
+    platform: Platform,
+    out: Path,
+    *,
+    sim_s: float,
+    sim_rate_hz: float,
+    can_rate_hz: float | None,
+    wall_s: float,
+    wall_rate_hz: float,
+) -> list[Part]:
     from trajectories import library
 
     spiral_s = library.build("spiral", config, platform).duration_s
@@ -173,28 +209,101 @@ def plan_parts(config: Config, platform: Platform, out: Path, *, sim_s: float, s
     for name, backend, rate in (("sim-can", "can", can_rate), ("sim-twin", "sim", sim_rate_hz)):
         d = out / name
         log = d / "can.log" if backend == "can" else None
-        argv = [*CLI, "run", "spiral", "--repeat", str(reps), "--clock", "sim", "--rate", str(rate),
-                "--backend", backend, "--out", str(d), "--telemetry", "slim", "--quiet"]
+        argv = [
+            *CLI,
+            "run",
+            "spiral",
+            "--repeat",
+            str(reps),
+            "--clock",
+            "sim",
+            "--rate",
+            str(rate),
+            "--backend",
+            backend,
+            "--out",
+            str(d),
+            "--telemetry",
+            "slim",
+            "--quiet",
+        ]
         if backend == "can":
             argv += ["--twin", "--can-log", str(log)]
         parts.append(Part(name, argv, d, log))
     half = wall_s / 2
+    # The wall-clock parts run the six virtual drives in the master's own Python process,
+    # where they share one interpreter lock: a TPDO may be later there than from real drives.
+    # They are allowed nearly the whole period (the default, 0.8, is for real drives).
+    out.mkdir(parents=True, exist_ok=True)
+    wall_cfg = out / "wall-config.toml"
+    wall_cfg.write_text("[can]\ntpdo_timeout_periods = 0.95\n")
     d = out / "wall-spiral"
     reps = max(1, math.ceil(half / spiral_s))
-    parts.append(Part("wall-spiral", [
-        *CLI, "run", "spiral", "--repeat", str(reps), "--clock", "wall", "--rate", str(wall_rate_hz),
-        "--backend", "can", "--twin", "--can-log", str(d / "can.log"), "--out", str(d), "--quiet",
-    ], d, d / "can.log"))
+    parts.append(
+        Part(
+            "wall-spiral",
+            [
+                *CLI,
+                "--config",
+                str(wall_cfg),
+                "run",
+                "spiral",
+                "--repeat",
+                str(reps),
+                "--clock",
+                "wall",
+                "--rate",
+                str(wall_rate_hz),
+                "--backend",
+                "can",
+                "--twin",
+                "--can-log",
+                str(d / "can.log"),
+                "--out",
+                str(d),
+                "--quiet",
+            ],
+            d,
+            d / "can.log",
+        )
+    )
     d = out / "wall-follow"
     port = _free_udp_port()
-    parts.append(Part("wall-follow", [
-        *CLI, "follow", f"udpin:127.0.0.1:{port}", "--duration", f"{half:g}", "--rate",
-        str(wall_rate_hz), "--backend", "can", "--twin", "--can-log", str(d / "can.log"),
-        "--out", str(d), "--quiet",
-    ], d, d / "can.log", sender=[
-        sys.executable, "-m", "hil.mavlink.sender", "--connection", f"udpout:127.0.0.1:{port}",
-        "--duration", f"{half + 30:g}",
-    ]))
+    parts.append(
+        Part(
+            "wall-follow",
+            [
+                *CLI,
+                "--config",
+                str(wall_cfg),
+                "follow",
+                f"udpin:127.0.0.1:{port}",
+                "--duration",
+                f"{half:g}",
+                "--rate",
+                str(wall_rate_hz),
+                "--backend",
+                "can",
+                "--twin",
+                "--can-log",
+                str(d / "can.log"),
+                "--out",
+                str(d),
+                "--quiet",
+            ],
+            d,
+            d / "can.log",
+            sender=[
+                sys.executable,
+                "-m",
+                "hil.mavlink.sender",
+                "--connection",
+                f"udpout:127.0.0.1:{port}",
+                "--duration",
+                f"{half + 30:g}",
+            ],
+        )
+    )
     return parts
 
 
