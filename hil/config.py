@@ -137,11 +137,15 @@ class SchedulerConfig:
     rate_hz: float = 50.0
     max_skip: int = 1000
     warn_interval_s: float = 1.0
+    # A stall longer than this (the process starved, a blocked call) ends the run: the legs
+    # held still meanwhile, and the next setpoint on the timeline would be a jump.
+    max_stall_s: float = 0.1
 
     def __post_init__(self) -> None:
         in_range(self, "rate_hz", 1.0, 1000.0)
         in_range(self, "max_skip", 0, 1_000_000)
         positive(self, "warn_interval_s")
+        positive(self, "max_stall_s")
 
 
 def _sections() -> dict[str, type[Any]]:

@@ -209,6 +209,21 @@ class Runner:
                     stopping = True
                 tick = sched.wait()
                 t = tick.t_s
+                stall = tick.skipped * period + tick.late_s
+                if ticks > 0 and stall > self.config.scheduler.max_stall_s and not stopping:
+                    # The legs held the last setpoint all along; the timeline went on. Resuming
+                    # would be a jump (a drive faults on it), so return home from there.
+                    self.faults.append(f"scheduler stalled {stall * 1000:.0f} ms at t={t:.3f} s "
+                                       f"({tick.skipped} deadlines skipped; limit "
+                                       f"{self.config.scheduler.max_stall_s * 1000:.0f} ms)")
+                    stopped_by = "stall"
+                    ret = self._return_from(state, t, moving=False)
+                    if ret is None:
+                        self.events.append("no return path inside the workspace: immediate disable")
+                        break
+                    source = ret
+                    planned = self._plan_dynamics(source)
+                    stopping = True
                 try:
                     pose, vel, acc = source.sample(t)
                     sp = self._command(t, [float(v) for v in pose], [float(v) for v in vel])

@@ -255,3 +255,29 @@ def test_a_failing_source_ends_in_a_return_home(config: Config, platform: Platfo
     assert s["faults"] == ["motion source at t=4.020 s: target pose: NaN in the feed"]
     assert max(abs(x) for x in rec.sent[-1].stroke_m) < 1e-9  # home
     assert s["source"] == {"kind": "flaky"}
+
+
+def test_a_stall_returns_home_from_where_the_legs_held(config: Config, platform: Platform) -> None:
+    clock = SteppedClock()
+    traj = library.build("test2", config, platform)
+
+    def source(start: np.ndarray) -> PlannedMotion:
+        return plan_run(traj, config, platform, start, rate_hz=50.0)
+
+    def stall(k: int, t: float) -> None:
+        if k == 150:
+            clock.advance(0.2)  # the process did not run for 200 ms
+
+    rec = _Recorder(config, platform)
+    result = Runner(config, platform, rec, clock, source, rate_hz=50.0, on_tick=stall).run()
+    s = result.summary
+    assert result.exit_code == EXIT_FAULT and s["stopped_by"] == "stall"
+    # tick 150 was due at 3.00 s; the loop woke at 3.18 s, 9 deadlines late
+    assert s["faults"][0].startswith("scheduler stalled 180 ms at t=3.180 s (9 deadlines skipped")
+    held = rec.sent[149].stroke_m
+    # the first setpoint after the stall is where the legs held, not a jump down the timeline
+    assert max(abs(a - b) for a, b in zip(rec.sent[150].stroke_m, held, strict=True)) < 1e-9
+    assert max(abs(x) for x in rec.sent[-1].stroke_m) < 1e-9
+    small = Runner(config, platform, _Recorder(config, platform), SteppedClock(), source,
+                   rate_hz=50.0).run()
+    assert small.exit_code == EXIT_OK
