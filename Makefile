@@ -6,7 +6,9 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.stamp-install
 OUT ?= out
-VCAN_VM ?= ../shared/ci/vcan-vm.sh
+# The VM script that gives the socketcan tests a real vcan0: beside the checkout, or where
+# this workplace keeps it.
+VCAN_VM ?= $(firstword $(wildcard ../shared/ci/vcan-vm.sh ../../shared/ci/vcan-vm.sh /work/shared/ci/vcan-vm.sh) ../shared/ci/vcan-vm.sh)
 FIRMWARE := $(wildcard firmware_proto/Makefile)
 
 .PHONY: install demo test sysdeps firmware firmware-test lint pytest test-vcan bench soak faults fuzz clean
@@ -48,7 +50,7 @@ pytest: install firmware
 # small VM with a real vcan0 when its script is there (CI), and skip otherwise.
 test-vcan: install firmware
 	@if [ -x "$(VCAN_VM)" ]; then \
-	  VM_RW="$(CURDIR)" $(VCAN_VM) $(CURDIR)/$(BIN)/python -m pytest -q -p no:cacheprovider -m vcan tests/; \
+	  VM_RW="$(CURDIR)" $(VCAN_VM) $(CURDIR)/$(BIN)/python -m pytest -q -p no:cacheprovider -m vcan tests/can; \
 	  rc=$$?; [ $$rc -eq 5 ] && { echo "test-vcan: no vcan tests collected"; rc=0; }; exit $$rc; \
 	else echo "test-vcan: skipped: $(VCAN_VM) not found (needs a kernel with vcan)"; fi
 
@@ -61,6 +63,10 @@ bench: install firmware
 # and ten minutes of wall-clock time at 50 Hz: see docs/reliability.md.
 soak: install firmware
 	$(BIN)/stewart-hil soak --out $(OUT)/soak
+
+# Every fault of issue 9 injected into a running trajectory: see docs/reliability.md.
+faults: install firmware
+	$(BIN)/stewart-hil faults --out $(OUT)/faults
 
 # A longer libFuzzer run on the firmware's frame handler (the short one is in `make test`).
 fuzz: sysdeps
