@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sizing": ("sizing", "the paper's actuator sizing beside the Jacobian statics"),
     "bench": ("bench", "benchmarks: print a table and write JSON"),
     "soak": ("soak", "long runs of the whole chain: limits, setpoints on the wire, memory"),
+    "faults": ("faults", "inject each fault mid-run; check the reaction, time to safe state, limits"),
     "run": ("run", "run a trajectory through the whole chain on a backend"),
     "plot": ("plot", "PNG plots of a run directory"),
     "demo": ("demo", "the main job: the paper's tests and the spiral through the full chain"),
