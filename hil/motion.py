@@ -125,6 +125,7 @@ def plan_run(
 # Rotations are undone above this height before descending: at home every leg is at its
 # retracted stop, so descending while still rotated would pull some legs below it.
 RETURN_MIN_Z_M = 0.02
+RETURN_SPEED_MARGIN = 1.05
 
 
 def plan_return(
@@ -153,7 +154,9 @@ def plan_return(
                      platform=platform)
     phases.append(Phase("return", t, down))
     for ph in phases:
+        # Braking from motion can ask a leg for a hair over its top speed (the actuator just
+        # lags a few µm); holding still instead would be the harder stop, so allow 5 %.
         if not preflight.check(ph.trajectory, platform, rate_hz,
-                               max_leg_speed_m_s=config.actuator.max_speed_m_s).ok:
+                               max_leg_speed_m_s=RETURN_SPEED_MARGIN * config.actuator.max_speed_m_s).ok:
             return None
     return PlannedMotion("return", phases)

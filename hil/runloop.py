@@ -275,6 +275,10 @@ class Runner:
         except StewartError as exc:
             self.faults.append(str(exc))
             exit_code = exc.exit_code if ticks == 0 else EXIT_FAULT
+        except Exception as exc:  # a bug or an unexpected library error: still stop safely
+            log.exception("run loop: unexpected error")
+            self.faults.append(f"internal error: {type(exc).__name__}: {exc}")
+            exit_code = EXIT_FAULT
         finally:
             self._shutdown()
             telemetry.close()

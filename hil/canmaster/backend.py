@@ -35,7 +35,7 @@ from hil.backends.base import Backend, BackendOptions, Feedback, Setpoint
 from hil.canmaster import bringup, busload, frames
 from hil.canmaster import objects as od
 from hil.canmaster.bus import MasterNetwork, TrafficLog, check_log_path, open_bus, resolve_settings
-from hil.canmaster.cycle import Cycle, CycleFault
+from hil.canmaster.cycle import CODE_COMMUNICATION, Cycle, CycleFault
 from hil.config import Config
 from hil.errors import BackendError, DriveFault, InputError
 from hil.geometry import Platform
@@ -395,6 +395,13 @@ class CanBackend(Backend):
         except CycleFault as fault:
             self._quick_stop(fault)
             raise DriveFault(fault.node, fault.code, fault.meaning) from None
+        except can.CanError as exc:
+            # The adapter itself failed (bus-off, a send or receive error): try the quick
+            # stop anyway; if it cannot go out, the drives' heartbeat consumers stop them.
+            lost = CycleFault(self.cfg.master_node_id, CODE_COMMUNICATION,
+                              f"CAN adapter error ({type(exc).__name__}: {exc})")
+            self._quick_stop(lost)
+            raise DriveFault(lost.node, lost.code, lost.meaning) from None
 
     def _ramp(self, wanted: list[int]) -> list[int]:
         """Ramp in: until the command is reached once, move towards it at top leg speed."""

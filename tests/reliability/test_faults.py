@@ -35,8 +35,6 @@ def test_can_faults_name_node_and_code(config: Config, platform: Platform, tmp_p
     assert r.time_to_safe_s is not None and r.time_to_safe_s > 0.0
 
 
-@pytest.mark.xfail(strict=True, reason="hil/canmaster does not turn a python-can error from send "
-                   "into a DriveFault/BackendError: CanOperationError escapes Runner.run")
 def test_bus_error_on_the_adapter(config: Config, platform: Platform, tmp_path: Path) -> None:
     r = run_scenario("bus-error", config, platform, tmp_path)
     # Whatever the master does, the drives must stop by themselves.
