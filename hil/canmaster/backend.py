@@ -264,10 +264,12 @@ class CanBackend(Backend):
         act, pwm = self.config.actuator, self.config.pwm
         plant = self.options.get("plant")
         if plant is None and self.twin:
-            from hil.canmaster.twinplant import TwinPlant
+            from sim.plant import TwinPlant
+            from sim.twin import Twin  # pybullet only when the twin is asked for
 
             try:
-                plant = TwinPlant(self.config, self.platform)
+                plant = TwinPlant(Twin(self.config, self.platform),
+                                  servo_time_constant_s=ActuatorSpec().time_constant_s)
             except BackendError:
                 raise
             except Exception as exc:  # pybullet raises plain errors for a failed load

@@ -138,6 +138,23 @@ def check_log_path(path: str) -> Path:
     return p
 
 
+def _numeric_channel(msg: can.Message) -> can.Message:
+    """``msg`` itself, or a copy without a channel its log format cannot number."""
+    ch = msg.channel
+    if not isinstance(ch, str):
+        return msg
+    n = can.util.channel2int(ch)
+    if n is not None and 0 <= n <= 0xFFFF:
+        return msg
+    return can.Message(
+        timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
+        is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+        is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=msg.data, is_fd=msg.is_fd,
+        is_rx=msg.is_rx, bitrate_switch=msg.bitrate_switch,
+        error_state_indicator=msg.error_state_indicator, channel=None,
+    )
+
+
 class TrafficLog:
     """A ``can.Logger`` fed from several threads (receiver, cycle, heartbeat)."""
 
@@ -149,11 +166,16 @@ class TrafficLog:
         except (OSError, ValueError) as exc:
             raise InputError(f"--can-log {p}: {exc}") from None
         self.path = p
+        # BLF and ASC store the channel as a small number: python-can takes a channel name's
+        # trailing digits, which for a name like "bench-3f2a91774" overflow the field.
+        self._numeric_channels = p.suffix.lower() in (".blf", ".asc")
         self._lock = threading.Lock()
         self._stopped = False
         self.frames = 0
 
     def __call__(self, msg: can.Message) -> None:
+        if self._numeric_channels:
+            msg = _numeric_channel(msg)
         with self._lock:
             if not self._stopped:
                 self._writer.on_message_received(msg)

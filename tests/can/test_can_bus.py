@@ -112,3 +112,15 @@ def test_echoes_are_dropped_and_everything_is_logged_once(tmp_path: Path, suffix
     assert ids.count(0x201) == 1 and ids.count(0x080) == 1  # once each, not twice
     assert ids.count(0x181) == 4 and len(msgs) == 6
     assert [m.is_rx for m in msgs[:2]] == [False, False] or suffix == ".log"
+
+
+def test_log_survives_channel_names_with_long_trailing_digits(tmp_path: Path) -> None:
+    # python-can numbers a BLF/ASC channel by a name's trailing digits; these overflow it.
+    for suffix in (".blf", ".asc", ".log"):
+        log = TrafficLog(tmp_path / f"t{suffix}")
+        log(can.Message(arbitration_id=0x201, data=b"\x0f\x00\x01\x00\x00\x00",
+                        is_extended_id=False, channel="can-test-3f2a9177431234"))
+        log(can.Message(arbitration_id=0x080, data=b"", is_extended_id=False, channel="can0"))
+        log.stop()
+        got = list(can.LogReader(str(tmp_path / f"t{suffix}")))
+        assert [m.arbitration_id for m in got] == [0x201, 0x080]
