@@ -177,6 +177,8 @@ class Runner:
         source: MotionSource | None = None
         ticks = 0
         t_end = 0.0
+        tm_end = 0.0  # motion time: tick time less the deadlines skipped so far
+        lag = 0.0
         try:
             self.backend.connect()
             fb = self.backend.enable()
@@ -200,7 +202,7 @@ class Runner:
                 if self.stop.requested and not stopping:
                     stopped_by = self.stop.reason
                     self.events.append(f"{stopped_by}: controlled return home")
-                    ret = self._return_from(state, t_end + period)
+                    ret = self._return_from(state, tm_end + period)
                     if ret is None:
                         self.events.append("no return path inside the workspace: immediate disable")
                         break
@@ -209,6 +211,10 @@ class Runner:
                     stopping = True
                 tick = sched.wait()
                 t = tick.t_s
+                # Skipped deadlines delay the motion's own timeline instead of jumping it:
+                # a setpoint several ticks further along is a jump a drive faults on.
+                lag += tick.skipped * period
+                tm = t - lag
                 stall = tick.skipped * period + tick.late_s
                 if ticks > 0 and stall > self.config.scheduler.max_stall_s and not stopping:
                     # The legs held the last setpoint all along; the timeline went on. Resuming
@@ -217,7 +223,7 @@ class Runner:
                                        f"({tick.skipped} deadlines skipped; limit "
                                        f"{self.config.scheduler.max_stall_s * 1000:.0f} ms)")
                     stopped_by = "stall"
-                    ret = self._return_from(state, t, moving=False)
+                    ret = self._return_from(state, tm, moving=False)
                     if ret is None:
                         self.events.append("no return path inside the workspace: immediate disable")
                         break
@@ -225,7 +231,7 @@ class Runner:
                     planned = self._plan_dynamics(source)
                     stopping = True
                 try:
-                    pose, vel, acc = source.sample(t)
+                    pose, vel, acc = source.sample(tm)
                     sp = self._command(t, [float(v) for v in pose], [float(v) for v in vel])
                 except (GuardViolation, InputError, WorkspaceError) as exc:
                     # The guard refused the next setpoint, or the source could not give one
@@ -237,14 +243,14 @@ class Runner:
                         break
                     # Going on would be going further out: stop at the last pose sent, then home.
                     stopped_by = "guard" if isinstance(exc, GuardViolation) else "source"
-                    ret = self._return_from(state, t, moving=False)
+                    ret = self._return_from(state, tm, moving=False)
                     if ret is None:
                         self.events.append("no return path inside the workspace: immediate disable")
                         break
                     source = ret
                     planned = self._plan_dynamics(source)
                     stopping = True
-                    pose, vel, acc = source.sample(t)
+                    pose, vel, acc = source.sample(tm)
                     sp = self._command(t, [float(v) for v in pose], [float(v) for v in vel])
                 state = (np.asarray(pose), np.asarray(vel), np.asarray(acc))
                 self._count_sent(sp)
@@ -262,12 +268,13 @@ class Runner:
                     self._model_dynamics()
                 cmd = [float(v) for v in pose]
                 track.add(t, cmd, None if meas is None else [float(v) for v in meas])
-                self._write_row(telemetry, tick, source.phase(t), cmd, sp, fb, meas)
+                self._write_row(telemetry, tick, source.phase(tm), cmd, sp, fb, meas)
                 ticks += 1
                 t_end = t
+                tm_end = tm
                 if self.progress is not None:
-                    self.progress(t, getattr(source, "duration_s", None), source.phase(t))
-                if source.finished(t):
+                    self.progress(tm, getattr(source, "duration_s", None), source.phase(tm))
+                if source.finished(tm):
                     break
         except DriveFault as exc:
             self.faults.append(str(exc))
@@ -288,6 +295,7 @@ class Runner:
             exit_code = EXIT_INTERRUPTED
         self._model_dynamics(flush=True)
         summary = self._summary(sched, track, ticks, t_end, stopped_by, exit_code)
+        summary["motion_delay_s"] = lag
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

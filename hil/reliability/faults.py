@@ -453,6 +453,9 @@ class Child:
 
     def __init__(self, argv: list[str], out: Path, name: str = "run") -> None:
         out.mkdir(parents=True, exist_ok=True)
+        # A previous run's files would read as this one's (rows already there, a summary).
+        for stale in ("telemetry.csv", "summary.json", "can.log", "can.asc", "can.blf"):
+            (out / stale).unlink(missing_ok=True)
         self.out = out
         self._o = (out / f"{name}.stdout.txt").open("w")
         self._e = (out / f"{name}.stderr.txt").open("w")

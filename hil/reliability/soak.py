@@ -91,6 +91,9 @@ def check_wire(can_log: Path, telemetry: Path, nodes: tuple[int, ...]) -> WireCh
 
 def run_part(part: Part, timeout_s: float) -> dict[str, Any]:
     part.out.mkdir(parents=True, exist_ok=True)
+    # A previous soak's files would read as this one's.
+    for stale in ("telemetry.csv", "summary.json", "can.log"):
+        (part.out / stale).unlink(missing_ok=True)
     sender = None
     if part.sender is not None:
         sender = subprocess.Popen(part.sender, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

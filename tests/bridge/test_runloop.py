@@ -281,3 +281,28 @@ def test_a_stall_returns_home_from_where_the_legs_held(config: Config, platform:
     small = Runner(config, platform, _Recorder(config, platform), SteppedClock(), source,
                    rate_hz=50.0).run()
     assert small.exit_code == EXIT_OK
+
+
+def test_skipped_deadlines_delay_the_motion_instead_of_jumping_it(config: Config,
+                                                                  platform: Platform) -> None:
+    clock = SteppedClock()
+    traj = library.build("test2", config, platform)
+
+    def source(start: np.ndarray) -> PlannedMotion:
+        return plan_run(traj, config, platform, start, rate_hz=50.0)
+
+    def hiccup(k: int, t: float) -> None:
+        if k == 100:
+            clock.advance(0.065)  # under max_stall_s: deadlines are skipped, the run goes on
+
+    rec = _Recorder(config, platform)
+    result = Runner(config, platform, rec, clock, source, rate_hz=50.0, on_tick=hiccup).run()
+    s = result.summary
+    # woken at 2.045 s for tick 100 (due 2.00 s): ticks 100 and 101 dropped, 102 runs
+    assert result.exit_code == EXIT_OK and s["skipped"] == 2
+    assert s["motion_delay_s"] == pytest.approx(0.04)
+    # no setpoint is further from the one before than a tick of top leg speed
+    step = max(max(abs(a - b) for a, b in zip(x.stroke_m, y.stroke_m, strict=True))
+               for x, y in zip(rec.sent, rec.sent[1:], strict=False))
+    assert step <= config.actuator.max_speed_m_s / 50.0 * 1.01
+    assert max(abs(x) for x in rec.sent[-1].stroke_m) < 1e-9  # and it still ends at home
