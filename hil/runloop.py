@@ -204,11 +204,8 @@ class Runner:
                     self.events.append(f"{stopped_by}: controlled return home")
                     ret = self._return_from(state, tm_end + period)
                     if ret is None:
-                        self.events.append("no return path inside the workspace: immediate disable")
                         break
-                    source = ret
-                    planned = self._plan_dynamics(source)
-                    stopping = True
+                    source, planned, stopping = ret, self._plan_dynamics(ret), True
                 tick = sched.wait()
                 t = tick.t_s
                 # Skipped deadlines delay the motion's own timeline instead of jumping it:
@@ -225,11 +222,8 @@ class Runner:
                     stopped_by = "stall"
                     ret = self._return_from(state, tm, moving=False)
                     if ret is None:
-                        self.events.append("no return path inside the workspace: immediate disable")
                         break
-                    source = ret
-                    planned = self._plan_dynamics(source)
-                    stopping = True
+                    source, planned, stopping = ret, self._plan_dynamics(ret), True
                 try:
                     pose, vel, acc = source.sample(tm)
                     sp = self._command(t, [float(v) for v in pose], [float(v) for v in vel])
@@ -245,11 +239,8 @@ class Runner:
                     stopped_by = "guard" if isinstance(exc, GuardViolation) else "source"
                     ret = self._return_from(state, tm, moving=False)
                     if ret is None:
-                        self.events.append("no return path inside the workspace: immediate disable")
                         break
-                    source = ret
-                    planned = self._plan_dynamics(source)
-                    stopping = True
+                    source, planned, stopping = ret, self._plan_dynamics(ret), True
                     pose, vel, acc = source.sample(tm)
                     sp = self._command(t, [float(v) for v in pose], [float(v) for v in vel])
                 state = (np.asarray(pose), np.asarray(vel), np.asarray(acc))
@@ -311,8 +302,11 @@ class Runner:
                 return plan
             self.events.append("return from motion would leave the workspace: holding, then returning")
         pose = state[0]
-        return plan_return((pose, np.zeros(6), np.zeros(6)), self.config, self.platform, t_s,
+        plan = plan_return((pose, np.zeros(6), np.zeros(6)), self.config, self.platform, t_s,
                            self.rate_hz)
+        if plan is None:
+            self.events.append("no return path inside the workspace: immediate disable")
+        return plan
 
     def _measured_pose(self, fb: Feedback, guess: np.ndarray | None) -> np.ndarray | None:
         lengths = [s + float(h) for s, h in zip(fb.stroke_m, self.platform.home_leg_m, strict=True)]
