@@ -16,6 +16,7 @@ a :class:`Reading` or a :class:`Drop` naming why the message was refused.
 from __future__ import annotations
 
 import math
+import typing
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -45,21 +46,7 @@ DropReason = Literal[
     "absurd_velocity",
     "time_backwards",
 ]
-DROP_REASONS: tuple[DropReason, ...] = (
-    "garbage",
-    "crc",
-    "unsigned",
-    "bad_signature",
-    "stale_signature",
-    "before_lock",
-    "other_source",
-    "nan",
-    "absurd_attitude",
-    "absurd_accel",
-    "absurd_rate",
-    "absurd_velocity",
-    "time_backwards",
-)
+DROP_REASONS: tuple[DropReason, ...] = typing.get_args(DropReason)
 
 MOTION_MESSAGES: frozenset[str] = frozenset(
     {

@@ -207,32 +207,19 @@ def plan_parts(
 
     spiral_s = library.build("spiral", config, platform).duration_s
     can_rate = can_rate_hz or highest_can_rate(config)
+
+    def on_drives(d: Path) -> list[str]:
+        """The six virtual drives with the twin as their plant, traffic logged in ``d``."""
+        return ["--backend", "can", "--twin", "--can-log", str(d / "can.log")]
+
     parts = []
     reps = max(1, math.ceil(sim_s / spiral_s))
-    for name, backend, rate in (("sim-can", "can", can_rate), ("sim-twin", "sim", sim_rate_hz)):
+    for name, rate in (("sim-can", can_rate), ("sim-twin", sim_rate_hz)):
         d = out / name
-        log = d / "can.log" if backend == "can" else None
-        argv = [
-            *CLI,
-            "run",
-            "spiral",
-            "--repeat",
-            str(reps),
-            "--clock",
-            "sim",
-            "--rate",
-            str(rate),
-            "--backend",
-            backend,
-            "--out",
-            str(d),
-            "--telemetry",
-            "slim",
-            "--quiet",
-        ]
-        if backend == "can":
-            argv += ["--twin", "--can-log", str(log)]
-        parts.append(Part(name, argv, d, log))
+        chain = on_drives(d) if name == "sim-can" else ["--backend", "sim"]
+        argv = [*CLI, "run", "spiral", "--repeat", str(reps), "--clock", "sim", "--rate", str(rate),
+                *chain, "--out", str(d), "--telemetry", "slim", "--quiet"]
+        parts.append(Part(name, argv, d, d / "can.log" if name == "sim-can" else None))
     half = wall_s / 2
     # The wall-clock parts run the six virtual drives in the master's own Python process,
     # where they share one interpreter lock: a TPDO may be later there than from real drives.
@@ -240,73 +227,22 @@ def plan_parts(
     out.mkdir(parents=True, exist_ok=True)
     wall_cfg = out / "wall-config.toml"
     wall_cfg.write_text("[can]\ntpdo_timeout_periods = 0.95\n")
+    wall = [*CLI, "--config", str(wall_cfg)]
+    tail = ["--rate", str(wall_rate_hz)]
     d = out / "wall-spiral"
     reps = max(1, math.ceil(half / spiral_s))
-    parts.append(
-        Part(
-            "wall-spiral",
-            [
-                *CLI,
-                "--config",
-                str(wall_cfg),
-                "run",
-                "spiral",
-                "--repeat",
-                str(reps),
-                "--clock",
-                "wall",
-                "--rate",
-                str(wall_rate_hz),
-                "--backend",
-                "can",
-                "--twin",
-                "--can-log",
-                str(d / "can.log"),
-                "--out",
-                str(d),
-                "--quiet",
-            ],
-            d,
-            d / "can.log",
-        )
-    )
+    parts.append(Part("wall-spiral", [*wall, "run", "spiral", "--repeat", str(reps), "--clock", "wall",
+                                      *tail, *on_drives(d), "--out", str(d), "--quiet"], d, d / "can.log"))
     d = out / "wall-follow"
     port = _free_udp_port()
-    parts.append(
-        Part(
-            "wall-follow",
-            [
-                *CLI,
-                "--config",
-                str(wall_cfg),
-                "follow",
-                f"udpin:127.0.0.1:{port}",
-                "--duration",
-                f"{half:g}",
-                "--rate",
-                str(wall_rate_hz),
-                "--backend",
-                "can",
-                "--twin",
-                "--can-log",
-                str(d / "can.log"),
-                "--out",
-                str(d),
-                "--quiet",
-            ],
-            d,
-            d / "can.log",
-            sender=[
-                sys.executable,
-                "-m",
-                "hil.mavlink.sender",
-                "--connection",
-                f"udpout:127.0.0.1:{port}",
-                "--duration",
-                f"{half + 30:g}",
-            ],
-        )
-    )
+    parts.append(Part(
+        "wall-follow",
+        [*wall, "follow", f"udpin:127.0.0.1:{port}", "--duration", f"{half:g}", *tail, *on_drives(d),
+         "--out", str(d), "--quiet"],
+        d, d / "can.log",
+        sender=[sys.executable, "-m", "hil.mavlink.sender", "--connection", f"udpout:127.0.0.1:{port}",
+                "--duration", f"{half + 30:g}"],
+    ))
     return parts
 
 
