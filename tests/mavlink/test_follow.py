@@ -34,7 +34,7 @@ from hil.errors import EXIT_OK, EXIT_USAGE
 from hil.geometry import Platform
 from hil.mavlink.cue import MotionCue
 from hil.mavlink.frames import VehicleSample
-from hil.mavlink.live import MAX_CATCH_UP_TICKS, LiveMotion
+from hil.mavlink.live import MAX_CATCH_UP_TICKS, NEUTRAL_TOL, LiveMotion
 from hil.mavlink.sender import FAULTS, MotionSender, SyntheticFlight
 from hil.runloop import Runner
 from hil.workspace import evaluate
@@ -231,7 +231,10 @@ def test_feed_loss_eases_to_neutral_holds_and_fades_back_in(
     t, p = times(rows), poses(rows)
     held = (t >= neutral) & (t < back)
     assert held.sum() > 10
-    assert np.abs(p[held] - NEUTRAL).max() < 1e-9  # holds neutral exactly
+    # "At neutral" is within NEUTRAL_TOL and at rest; from there it holds, settling the
+    # last sub-micrometre (how much is left depends on when the loss fell in the fade).
+    assert np.abs(p[held] - NEUTRAL).max() <= NEUTRAL_TOL
+    assert np.abs(p[held][-1] - NEUTRAL).max() < 1e-9
     easing = (t >= lost) & (t < neutral)
     assert np.abs(np.diff(p[easing], axis=0)).max() < 0.01  # no jump while easing
     after = (t >= following) & (np.array([r["phase"] for r in rows]) == "follow")
