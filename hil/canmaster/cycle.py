@@ -41,6 +41,10 @@ CODE_COMMUNICATION = 0x8100
 CODE_GENERIC = 0x1000
 CODE_FOLLOWING = 0x8611
 _WAIT_STEP_S = 0.001  # lockstep waits let time pass in steps of the drives' own tick
+# A receive timestamp this close to time.time() is on this host's clock (virtual,
+# udp_multicast and socketcan stamp in it); adapters with their own clocks are judged
+# by when the frame was handed over instead.
+_STAMP_ON_HOST_S = 1.0
 
 
 @dataclass
@@ -56,6 +60,8 @@ class CycleStats:
     wait_max_s: float = 0.0
     wait_sum_s: float = 0.0
     tpdo_missing: int = 0
+    tpdo_late: int = 0
+    wait_ran_out: int = 0
     faults: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
@@ -63,7 +69,8 @@ class CycleStats:
         return {
             "cycles": self.cycles, "syncs_sent": self.syncs, "rpdos_sent": self.rpdos,
             "tpdos_received": self.tpdos, "tpdo_duplicates": self.tpdo_duplicates,
-            "tpdo_missing": self.tpdo_missing, "malformed_frames": self.malformed,
+            "tpdo_missing": self.tpdo_missing, "tpdo_late": self.tpdo_late,
+            "tpdo_wait_ran_out_on_time": self.wait_ran_out, "malformed_frames": self.malformed,
             "emcys": self.emcys, "master_heartbeats_sent": self.heartbeats_sent,
             "tpdo_wait_max_ms": 1000.0 * self.wait_max_s, "tpdo_wait_mean_ms": 1000.0 * mean,
         }
@@ -91,6 +98,8 @@ class Cycle:
         self.burst_lock = threading.Lock()
         self._cond = threading.Condition()
         self._got: dict[int, frames.Tpdo1] = {}
+        # Per node this cycle: the frame's receive timestamp and when it was handed over.
+        self._stamps: dict[int, tuple[float, float]] = {}
         self.last: dict[int, frames.Tpdo1] = {}
         self.last_emcy: dict[int, frames.Emcy] = {}
         self.hb_state: dict[int, int] = {}
@@ -129,6 +138,7 @@ class Cycle:
                 self.stats.tpdo_duplicates += 1  # keep the first: that one answered the SYNC
                 return
             self._got[node] = sample
+            self._stamps[node] = (timestamp, time.perf_counter())
             self.stats.tpdos += 1
             if len(self._got) == len(self.ids):
                 self._cond.notify_all()
@@ -243,17 +253,17 @@ class Cycle:
             self.pump()  # what came since the last tick belongs to no SYNC of this one
         with self._cond:
             self._got = {}
+            self._stamps = {}
         t0 = time.perf_counter()
         self._send_burst(cws, targets)
+        sent = time.time()
         wait = self.tpdo_timeout_s if timeout_s is None else timeout_s
+        late: list[int] = []
         if self.lockstep:
             self._advance_lockstep()
             got = dict(self._got)
         else:
-            with self._cond:
-                self._cond.wait_for(lambda: len(self._got) == len(self.ids)
-                                    or (self._fault is not None and not lenient), wait)
-                got = dict(self._got)
+            got, late = self._await_tpdos(t0, sent, wait, lenient)
         dt = time.perf_counter() - t0
         st = self.stats
         st.cycles += 1
@@ -274,9 +284,53 @@ class Cycle:
                 + ("" if self.lockstep else f" {1000 * wait:.1f} ms")
                 + f" (node(s) {', '.join(map(str, missing))} silent or frames lost)"
                 + (f"; receiving stopped: {why}" if why else "")))
+        if late:
+            st.tpdo_late += len(late)
+            self.raise_fault(CycleFault(
+                late[0], CODE_PDO_TIMEOUT,
+                f"TPDO1 for SYNC {st.syncs} late: sent after {1000 * wait:.1f} ms "
+                f"(node(s) {', '.join(map(str, late))})"))
         for n in self.ids:
             self._check_status(n, got[n].statusword, check)
         return got
+
+    def _await_tpdos(self, t0: float, sent: float, wait: float,
+                     lenient: bool) -> tuple[dict[int, frames.Tpdo1], list[int]]:
+        """Wall clock: the TPDOs of this SYNC, and the nodes whose TPDO came too late.
+
+        A TPDO is late by its receive timestamp, not by when this thread got to see
+        it: a master descheduled past the deadline must not blame drives that
+        answered in time (it shows as its own lateness). Frames still not handed
+        over after a short grace are missing."""
+        n = len(self.ids)
+
+        def done() -> bool:
+            return len(self._got) == n or (self._fault is not None and not lenient)
+
+        with self._cond:
+            if not self._cond.wait_for(done, wait) and not lenient:
+                # The rest of the period for the receiving thread to hand over frames
+                # already on the bus: after this process was descheduled, the waiting
+                # thread may wake before the receiver does.
+                self._cond.wait_for(done, max(0.0, self.period_s - wait))
+                ran_out = True
+            else:
+                ran_out = False
+            got = dict(self._got)
+            stamps = dict(self._stamps)
+        if not ran_out or lenient:
+            return got, []
+        now = time.time()
+        late = []
+        for node, (stamp, handed_s) in stamps.items():
+            if abs(stamp - now) < _STAMP_ON_HOST_S:
+                if stamp - sent > wait:
+                    late.append(node)
+            elif handed_s - t0 > wait:
+                late.append(node)
+        if len(got) == n and not late:
+            self.stats.wait_ran_out += 1
+        return got, late
 
     def _check_status(self, n: int, sw: int, check: str) -> None:
         state = od.decode_statusword(sw)
