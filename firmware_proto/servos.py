@@ -12,6 +12,8 @@ from typing import Any
 import can
 
 from firmware_proto.group import DriveGroup
+from firmware_proto.plant import Plant
+from firmware_proto.virtual_drive import ServoCalibration
 from hil.errors import BackendError
 
 
@@ -27,11 +29,14 @@ def open_bus(interface: str, channel: str, bitrate: int | None) -> can.BusABC:
 
 def run_servos(bus: can.BusABC, nodes: Sequence[int], duration_s: float | None = None,
                tick_s: float = 0.001, stop: threading.Event | None = None,
-               on_ready: Callable[[], None] | None = None) -> int:
+               on_ready: Callable[[], None] | None = None, plant: Plant | None = None,
+               servo: ServoCalibration | None = None,
+               on_stop: Callable[[DriveGroup], None] | None = None) -> int:
     """Serve ``nodes`` on ``bus`` until ``stop`` is set, ``duration_s`` passes, or SIGTERM/SIGINT.
 
     ``on_ready`` runs once the drives are up and the signals are handled, so a
-    supervisor that waits for it may signal the process from then on.
+    supervisor that waits for it may signal the process from then on; ``on_stop``
+    gets the stopped group (its drives' last states) before the bus is let go.
     """
     stop = stop or threading.Event()
     previous: dict[signal.Signals, Any] = {}
@@ -41,7 +46,7 @@ def run_servos(bus: can.BusABC, nodes: Sequence[int], duration_s: float | None =
 
         for sig in (signal.SIGINT, signal.SIGTERM):
             previous[sig] = signal.signal(sig, _on_signal)
-    group = DriveGroup(bus, nodes)
+    group = DriveGroup(bus, nodes, plant=plant, servo=servo)
     end = None if duration_s is None else time.monotonic() + duration_s
     group.start(tick_s=tick_s)
     try:
@@ -53,6 +58,8 @@ def run_servos(bus: can.BusABC, nodes: Sequence[int], duration_s: float | None =
             stop.wait(0.05 if end is None else max(0.0, min(0.05, end - time.monotonic())))
     finally:
         group.stop()
+        if on_stop is not None:
+            on_stop(group)
         for signum, handler in previous.items():
             signal.signal(signum, handler)
     return 0

@@ -51,6 +51,8 @@ class TwinPlant:
         self._locked = np.zeros(6, dtype=bool)
         twin.set_targets(self._x)
         self.max_gap_m = 0.0
+        self.peak_force_n = 0.0  # largest |motor force| of any leg where it is known
+        self.saturated_steps = 0  # steps with a driven leg at its force limit
         self.reading = self._read()
 
     @property
@@ -94,6 +96,9 @@ class TwinPlant:
         known = self.twin.forces_known()
         gap = self.twin.constraint_gap_m()
         self.max_gap_m = max(self.max_gap_m, gap)
+        loads = [abs(float(forces[i])) for i in range(6) if known[i]]
+        self.peak_force_n = max([self.peak_force_n, *loads])
+        self.saturated_steps += bool(self.twin.saturated().any())
         return TwinReading(
             pose=tuple(float(v) for v in self.twin.platform_pose()),
             forces_n=tuple(float(forces[i]) if known[i] else None for i in range(6)),

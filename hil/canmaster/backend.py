@@ -258,35 +258,21 @@ class CanBackend(Backend):
         self._heartbeat.start()
 
     def _start_drives(self) -> None:
-        from firmware_proto import DriveGroup, LeadScrewPlant, ServoCalibration
-        from firmware_proto.plant import ActuatorSpec
+        from firmware_proto import DriveGroup
+        from hil.canmaster.drives import make_plant, servo_calibration
 
-        act, pwm = self.config.actuator, self.config.pwm
         plant = self.options.get("plant")
-        if plant is None and self.twin:
-            from sim.plant import TwinPlant
-            from sim.twin import Twin  # pybullet only when the twin is asked for
-
-            try:
-                plant = TwinPlant(Twin(self.config, self.platform),
-                                  servo_time_constant_s=ActuatorSpec().time_constant_s)
-            except BackendError:
-                raise
-            except Exception as exc:  # pybullet raises plain errors for a failed load
-                raise BackendError(f"can: cannot build the twin: {exc}") from exc
         if plant is None:
-            start = self.options.get("start_stroke_m")
-            spec = ActuatorSpec(stroke_m=act.stroke_m, lead_m=act.lead_m, max_speed_m_s=act.max_speed_m_s,
-                                max_force_n=act.max_force_n)
-            plant = LeadScrewPlant(6, spec, initial_m=list(start) if start is not None else None)
+            plant = make_plant(self.config, self.platform, twin=self.twin,
+                               start_stroke_m=self.options.get("start_stroke_m"))
         self.plant = plant
-        servo = ServoCalibration(pwm.min_pulse_us, pwm.max_pulse_us, act.stroke_m)
+        servo = servo_calibration(self.config)
         bus: Any = open_bus(self.settings)
         self._drive_bus = bus
         wrap: Callable[[Any], Any] | None = self.options.get("drive_bus_wrap")
         if wrap is not None:
             bus = wrap(bus)
-        self.group = DriveGroup(bus, self.ids, plant=plant, servo=servo)
+        self.group = DriveGroup(bus, self.ids, plant=self.plant, servo=servo)
 
     def _pump(self) -> None:
         assert self.network is not None

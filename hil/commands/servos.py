@@ -3,12 +3,20 @@
 Runs until SIGINT/SIGTERM (or ``--duration``); exit 0, or 5 if the bus cannot
 be opened. With ``--interface virtual`` only this process sees the bus, so use
 a real interface (socketcan, slcan, pcan, ...) to serve another process.
+``--twin``: the drives move the PyBullet twin of the ``--config`` platform
+instead of six independent lead-screw models. ``--report FILE``: at exit, the
+drives' states and error codes (and the twin's peak loads) as JSON.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
 
+from hil.commands.common import config_and_platform
 from hil.errors import InputError
 
 
@@ -20,11 +28,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tick-ms", type=float, default=1.0, help="drive time step (default 1 ms)")
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="stop after S seconds (default: run until interrupted)")
+    parser.add_argument("--twin", action="store_true",
+                        help="the six drives move the PyBullet twin (needs nodes of six legs)")
+    parser.add_argument("--report", metavar="FILE", help="write the drives' final states as JSON")
 
 
 def run(args: argparse.Namespace) -> int:
+    from firmware_proto import LeadScrewPlant
     from firmware_proto.group import parse_nodes
+    from firmware_proto.plant import ActuatorSpec
     from firmware_proto.servos import open_bus, run_servos
+    from hil.canmaster.drives import make_plant, servo_calibration
 
     try:
         nodes = parse_nodes(args.nodes)
@@ -32,11 +46,51 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--nodes: {exc}") from exc
     if not 0.1 <= args.tick_ms <= 100:
         raise InputError(f"--tick-ms must be 0.1..100, not {args.tick_ms}")
+    if args.twin and len(nodes) != 6:
+        raise InputError(f"--twin: the twin has six legs; --nodes {args.nodes} names {len(nodes)}")
+    report = Path(args.report) if args.report else None
+    if report is not None and not report.parent.is_dir():
+        raise InputError(f"--report {args.report}: no such directory {str(report.parent)!r}")
+    config, platform = config_and_platform(args)
+    act = config.actuator
+    plant: Any = (make_plant(config, platform, twin=True) if args.twin else
+                  LeadScrewPlant(len(nodes), ActuatorSpec(stroke_m=act.stroke_m, lead_m=act.lead_m,
+                                                          max_speed_m_s=act.max_speed_m_s,
+                                                          max_force_n=act.max_force_n)))
     bus = open_bus(args.interface, args.channel, args.bitrate)
     line = (f"stewart-hil servos: nodes {args.nodes} on {args.interface}:{args.channel}"
-            + (f" at {args.bitrate} bit/s" if args.bitrate else ""))
+            + (f" at {args.bitrate} bit/s" if args.bitrate else "")
+            + (" moving the twin" if args.twin else ""))
+    started = time.monotonic()
+
+    def write_report(group: Any) -> None:
+        if report is not None:
+            report.write_text(json.dumps(final_report(group, time.monotonic() - started), indent=2) + "\n")
+
     try:
         return run_servos(bus, nodes, duration_s=args.duration, tick_s=args.tick_ms / 1000.0,
-                          on_ready=lambda: print(line, flush=True))
+                          on_ready=lambda: print(line, flush=True), plant=plant,
+                          servo=servo_calibration(config), on_stop=write_report)
     finally:
         bus.shutdown()
+        close = getattr(plant, "close", None)
+        if close is not None:
+            close()
+
+
+def final_report(group: Any, uptime_s: float) -> dict[str, Any]:
+    """The drives as they ended: state, error code (0x603F) and pulse per node; the twin's loads."""
+    out: dict[str, Any] = {
+        "uptime_s": uptime_s,
+        "frames_in": group.frames_in,
+        "send_errors": group.send_errors,
+        "nodes": {str(n): {"state": d.state.name, "error_code": f"0x{d.core.read(0x603F):04X}",
+                           "pulse_ns": d.core.pulse_ns} for n, d in group.drives.items()},
+        "positions_m": group.plant.positions_m(),
+    }
+    twin = getattr(group.plant, "twin", None)
+    if twin is not None:
+        out["twin"] = {"max_constraint_gap_m": group.plant.max_gap_m,
+                       "peak_force_n": group.plant.peak_force_n, "force_limit_n": twin.max_force_n,
+                       "saturated_steps": group.plant.saturated_steps, "time_s": twin.time_s}
+    return out

@@ -34,7 +34,24 @@ def _row(r: dict[str, Any]) -> str:
             f"sim {f('duration_s', '{:.0f}'):>5} s  wall {r['wall_s']:.0f} s  "
             f"late p99 {f('late_p99_ms', '{:.3f}')} ms max {f('late_max_ms', '{:.2f}')} ms  "
             f"overruns {f('overruns', '{:d}')}  violations {f('limit_violations', '{:d}')}  "
-            f"wire {w}  RSS {f('rss_start_mb', '{:.1f}')} → {f('rss_end_mb', '{:.1f}')} MB")
+            f"wire {w}  RSS {f('rss_start_mb', '{:.1f}')} → {f('rss_end_mb', '{:.1f}')} MB"
+            + _drives(r))
+
+
+def _drives(r: dict[str, Any]) -> str:
+    rep = r.get("drives_report")
+    if "drives" not in r:
+        return ""
+    if rep is None:
+        return f"\n               drives: {r['drives']}; no report"
+    states = "/".join(sorted({n["state"] for n in rep["nodes"].values()}))
+    codes = "/".join(sorted({n["error_code"] for n in rep["nodes"].values()}))
+    twin = rep.get("twin") or {}
+    force = twin.get("peak_force_n")
+    return (f"\n               drives: {r['drives']}; ended {states}, codes {codes}; "
+            f"RSS {r.get('drives_rss_start_mb', 0):.1f} → {r.get('drives_rss_end_mb', 0):.1f} MB"
+            + ("" if force is None else f"; twin peak leg force {force:.0f} N, "
+               f"{twin.get('saturated_steps')} drive steps at the limit"))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -45,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"--{key.replace('_', '-')} {v!r}: must be > 0")
     out = Path(args.out)
     parts = plan_parts(config, platform, out, sim_s=args.sim_s, sim_rate_hz=args.sim_rate,
-                       can_rate_hz=args.can_rate, wall_s=args.wall_s, wall_rate_hz=args.wall_rate)
+                       can_rate_hz=args.can_rate, wall_s=args.wall_s, wall_rate_hz=args.wall_rate,
+                       config_path=getattr(args, "config", None))
     if args.only:
         wanted = {p.strip() for p in args.only.split(",")}
         unknown = wanted - {p.name for p in parts}

@@ -34,7 +34,6 @@ import json
 import math
 import os
 import re
-import shutil
 import signal
 import socket
 import subprocess
@@ -51,6 +50,7 @@ import can
 from hil.config import Config
 from hil.errors import EXIT_BACKEND, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK
 from hil.geometry import Platform
+from hil.reliability import netns
 from hil.reliability.injectors import DriveBusTap, FailingBus, NullBus
 
 CLI = [sys.executable, "-m", "hil.cli"]
@@ -59,8 +59,6 @@ HOME_TOL_M = 1e-6
 # Float noise of IK at the end stops (~1e-13 m) is not an excursion; the drives' unit is
 # 1 um. The run loop's own count uses the same tolerance.
 LIMIT_TOL_M = 1e-9
-NETNS_SETUP = "ip link set lo up && ip link set lo multicast on && ip route add 239.0.0.0/8 dev lo"
-UDP_GROUP = "239.74.163.2"
 
 
 @dataclass
@@ -715,26 +713,17 @@ def sc_feed_garbage(config: Config, platform: Platform, out: Path) -> Result:
                 "--fault", "absurd_attitude", "--fault-rate", "40"])], 10.0, judge)
 
 
-def _netns_problem() -> str | None:
-    if shutil.which("unshare") is None or shutil.which("ip") is None:
-        return "needs unshare and ip (util-linux, iproute2)"
-    r = subprocess.run(["unshare", "-n", "sh", "-c", NETNS_SETUP], capture_output=True, text=True)
-    if r.returncode != 0:
-        return f"cannot make a private network namespace (unshare -n): {r.stderr.strip()}"
-    return None
-
-
 def sc_master_killed(config: Config, platform: Platform, out: Path) -> Result:
     res = Result("master-killed", "SIGKILL to the master (`stewart-hil run test2`, external drives "
                  "over udp_multicast) at ≥ 1 s of motion",
                  "each drive faults itself (heartbeat consumer 0x8130), servo off, legs hold")
-    why = _netns_problem()
+    why = netns.problem()
     if why is not None:
         res.skipped = why
         res.observed = "skipped"
         return res
     out.mkdir(parents=True, exist_ok=True)
-    cmd = (f"{NETNS_SETUP} && exec {sys.executable} -m hil.reliability.killpeer kill {out}")
+    cmd = (f"{netns.SETUP} && exec {sys.executable} -m hil.reliability.killpeer kill {out}")
     r = subprocess.run(["unshare", "-n", "sh", "-c", cmd], capture_output=True, text=True, env=_env(),
                        timeout=180)
     (out / "killpeer.stderr.txt").write_text(r.stderr)

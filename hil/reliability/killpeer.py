@@ -20,7 +20,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-GROUP = "239.74.163.2"
+from hil.reliability.netns import GROUP
+
 _SAMPLE_S = 0.01
 _MOTION_ROWS = 60  # > 1 s of motion at 50 Hz (telemetry is flushed in 64 KiB blocks: later)
 

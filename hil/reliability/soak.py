@@ -13,7 +13,10 @@ Parts (durations and rates are parameters; the defaults are the issue's):
 * ``sim-twin``: the same on the twin alone at ``sim_rate_hz`` (1 kHz).
 * ``wall-spiral`` and ``wall-follow``: ``wall_s`` of wall-clock time at 50 Hz, half
   the spiral, half a MAVLink feed with turbulence from the bundled sender, both on
-  the drives with the twin.
+  the drives with the twin. The drives and the twin run in a process of their own
+  (``stewart-hil servos --twin``), as real drives would, over udp_multicast in a
+  private network namespace (:mod:`hil.reliability.netns`); where no namespace can
+  be made, in the master's process (and the result says so).
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ from typing import Any
 
 from hil.config import Config
 from hil.geometry import Platform
+from hil.reliability import netns
 from hil.reliability.wire import WireCheck, compare
 
 CLI = [sys.executable, "-m", "hil.cli"]
@@ -45,6 +49,9 @@ class Part:
     out: Path
     can_log: Path | None
     sender: list[str] | None = None
+    drives: str | None = None  # where the virtual drives ran, for the report
+    peers_dir: Path | None = None  # the namespace's peers: their logs and pid files
+    drives_report: Path | None = None  # what ``servos --report`` wrote at its end
 
 
 def _free_udp_port() -> int:
@@ -53,7 +60,7 @@ def _free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _rss_kb(pid: int) -> tuple[int, int] | None:
+def rss_kb(pid: int) -> tuple[int, int] | None:
     """(VmRSS, VmHWM) of a live process, in kB."""
     try:
         text = Path(f"/proc/{pid}/status").read_text()
@@ -92,8 +99,11 @@ def check_wire(can_log: Path, telemetry: Path, nodes: tuple[int, ...]) -> WireCh
 def run_part(part: Part, timeout_s: float) -> dict[str, Any]:
     part.out.mkdir(parents=True, exist_ok=True)
     # A previous soak's files would read as this one's.
-    for stale in ("telemetry.csv", "summary.json", "can.log"):
+    for stale in ("telemetry.csv", "summary.json", "can.log", "drives.json"):
         (part.out / stale).unlink(missing_ok=True)
+    if part.peers_dir is not None:
+        for old in part.peers_dir.glob("peer-*"):
+            old.unlink()
     sender = None
     if part.sender is not None:
         sender = subprocess.Popen(part.sender, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -104,15 +114,21 @@ def run_part(part: Part, timeout_s: float) -> dict[str, Any]:
     err_f = (part.out / "stderr.txt").open("w")
     proc = subprocess.Popen(part.argv, stdout=out_f, stderr=err_f, text=True, env=env)
     samples: list[tuple[float, int]] = []
-    hwm = 0
+    peer_samples: list[tuple[float, int]] = []
+    hwm = peer_hwm = 0
     while proc.poll() is None:
         if time.monotonic() - t0 > timeout_s:
             proc.kill()
             break
-        r = _rss_kb(proc.pid)
+        r = rss_kb(proc.pid)
         if r is not None:
             samples.append((time.monotonic() - t0, r[0]))
             hwm = max(hwm, r[1])
+        for pid in _peer_pids(part):
+            rp = rss_kb(pid)
+            if rp is not None:
+                peer_samples.append((time.monotonic() - t0, rp[0]))
+                peer_hwm = max(peer_hwm, rp[1])
         time.sleep(0.25)
     proc.wait()
     out_f.close()
@@ -123,6 +139,10 @@ def run_part(part: Part, timeout_s: float) -> dict[str, Any]:
         sender.terminate()
         sender.wait(timeout=10)
     result: dict[str, Any] = {"part": part.name, "exit_code": proc.returncode, "wall_s": wall}
+    if part.drives is not None:
+        result["drives"] = part.drives
+    if part.drives_report is not None:
+        result["drives_report"] = _drives_report(part.drives_report)
     summary_path = part.out / "summary.json"
     if summary_path.exists():
         s = json.loads(summary_path.read_text())
@@ -148,15 +168,11 @@ def run_part(part: Part, timeout_s: float) -> dict[str, Any]:
         result["stderr"] = err.strip().splitlines()[-3:]
     # Memory: the peak over the run's second tenth (after start-up) against the peak
     # over its last three tenths; a leak shows as the second growing with the run.
-    if samples:
-
-        def peak(lo: float, hi: float) -> float:
-            window = [kb for t, kb in samples if lo * wall <= t <= hi * wall]
-            return max(window or [samples[-1][1]]) / 1024
-
-        result["rss_start_mb"] = peak(0.1, 0.2)
-        result["rss_end_mb"] = peak(0.7, 0.95)
-        result["rss_peak_mb"] = hwm / 1024
+    for prefix, got, top in (("rss", samples, hwm), ("drives_rss", peer_samples, peer_hwm)):
+        if got:
+            result[f"{prefix}_start_mb"] = _peak(got, wall, 0.1, 0.2)
+            result[f"{prefix}_end_mb"] = _peak(got, wall, 0.7, 0.95)
+            result[f"{prefix}_peak_mb"] = top / 1024
     if part.can_log is not None and part.can_log.exists() and (part.out / "telemetry.csv").exists():
         from hil.config import load_config
 
@@ -176,6 +192,35 @@ def run_part(part: Part, timeout_s: float) -> dict[str, Any]:
             "first_problem": chk.first_problem,
         }
     return result
+
+
+def _peak(samples: list[tuple[float, int]], wall: float, lo: float, hi: float) -> float:
+    window = [kb for t, kb in samples if lo * wall <= t <= hi * wall]
+    return max(window or [samples[-1][1]]) / 1024
+
+
+def _peer_pids(part: Part) -> list[int]:
+    if part.peers_dir is None:
+        return []
+    pids = []
+    for f in part.peers_dir.glob("peer-*.pid"):
+        try:
+            pids.append(int(f.read_text()))
+        except (OSError, ValueError):
+            continue  # being written
+    return pids
+
+
+def _drives_report(path: Path, wait_s: float = 20.0) -> dict[str, Any] | None:
+    """The drives' own account, written when the master's exit has stopped them."""
+    end = time.monotonic() + wait_s
+    while time.monotonic() < end:
+        try:
+            rep: dict[str, Any] = json.loads(path.read_text())
+            return rep
+        except (OSError, ValueError):
+            time.sleep(0.1)
+    return None
 
 
 def highest_can_rate(config: Config) -> float:
@@ -202,11 +247,13 @@ def plan_parts(
     can_rate_hz: float | None,
     wall_s: float,
     wall_rate_hz: float,
+    config_path: str | None = None,
 ) -> list[Part]:
     from trajectories import library
 
     spiral_s = library.build("spiral", config, platform).duration_s
     can_rate = can_rate_hz or highest_can_rate(config)
+    cli = [*CLI, "--config", config_path] if config_path else CLI  # the children see the same platform
 
     def on_drives(d: Path) -> list[str]:
         """The six virtual drives with the twin as their plant, traffic logged in ``d``."""
@@ -217,32 +264,34 @@ def plan_parts(
     for name, rate in (("sim-can", can_rate), ("sim-twin", sim_rate_hz)):
         d = out / name
         chain = on_drives(d) if name == "sim-can" else ["--backend", "sim"]
-        argv = [*CLI, "run", "spiral", "--repeat", str(reps), "--clock", "sim", "--rate", str(rate),
+        argv = [*cli, "run", "spiral", "--repeat", str(reps), "--clock", "sim", "--rate", str(rate),
                 *chain, "--out", str(d), "--telemetry", "slim", "--quiet"]
         parts.append(Part(name, argv, d, d / "can.log" if name == "sim-can" else None))
     half = wall_s / 2
-    # The wall-clock parts run the six virtual drives in the master's own Python process,
-    # where they share one interpreter lock: a TPDO may be later there than from real drives.
-    # They are allowed nearly the whole period (the default, 0.8, is for real drives).
-    out.mkdir(parents=True, exist_ok=True)
-    wall_cfg = out / "wall-config.toml"
-    wall_cfg.write_text("[can]\ntpdo_timeout_periods = 0.95\n")
-    wall = [*CLI, "--config", str(wall_cfg)]
-    tail = ["--rate", str(wall_rate_hz)]
-    d = out / "wall-spiral"
+    why = netns.problem()
+    tail = ["--rate", str(wall_rate_hz), "--quiet"]
+
+    def wall_part(name: str, master: list[str], sender: list[str] | None) -> Part:
+        d = out / name
+        if why is not None:  # the drives (and twin) in the master's process
+            return Part(name, [*cli, *master, *on_drives(d), "--out", str(d), *tail], d, d / "can.log",
+                        sender=sender, drives=f"in the master's process ({why})")
+        chain = ["--backend", "can", "--interface", "udp_multicast", "--channel", netns.GROUP,
+                 "--drives", "external", "--can-log", str(d / "can.log")]
+        drives = [*cli, "servos", "--twin", "--interface", "udp_multicast", "--channel", netns.GROUP,
+                  "--report", str(d / "drives.json")]
+        argv = netns.command([*cli, *master, *chain, "--out", str(d), *tail], d / "peers",
+                             ready_peers=[drives], peers=[sender] if sender else [])
+        return Part(name, argv, d, d / "can.log", drives="own process, udp_multicast, private netns",
+                    peers_dir=d / "peers", drives_report=d / "drives.json")
+
     reps = max(1, math.ceil(half / spiral_s))
-    parts.append(Part("wall-spiral", [*wall, "run", "spiral", "--repeat", str(reps), "--clock", "wall",
-                                      *tail, *on_drives(d), "--out", str(d), "--quiet"], d, d / "can.log"))
-    d = out / "wall-follow"
+    parts.append(wall_part("wall-spiral", ["run", "spiral", "--repeat", str(reps), "--clock", "wall"], None))
     port = _free_udp_port()
-    parts.append(Part(
-        "wall-follow",
-        [*wall, "follow", f"udpin:127.0.0.1:{port}", "--duration", f"{half:g}", *tail, *on_drives(d),
-         "--out", str(d), "--quiet"],
-        d, d / "can.log",
-        sender=[sys.executable, "-m", "hil.mavlink.sender", "--connection", f"udpout:127.0.0.1:{port}",
-                "--duration", f"{half + 30:g}"],
-    ))
+    sender = [sys.executable, "-m", "hil.mavlink.sender", "--connection", f"udpout:127.0.0.1:{port}",
+              "--duration", f"{half + 60:g}"]
+    parts.append(wall_part("wall-follow", ["follow", f"udpin:127.0.0.1:{port}", "--duration", f"{half:g}"],
+                           sender))
     return parts
 
 
@@ -252,4 +301,15 @@ def soak_ok(results: list[dict[str, Any]]) -> bool:
             return False
         if "wire" in r and not r["wire"]["ok"]:
             return False
+        if "drives_report" in r and not drives_ended_well(r["drives_report"]):
+            return False
     return True
+
+
+def drives_ended_well(report: dict[str, Any] | None) -> bool:
+    """Every drive of a separate drives process ended out of FAULT with no error code."""
+    if report is None:
+        return False
+    nodes = report.get("nodes", {})
+    return bool(nodes) and all(n["state"] != "FAULT" and n["error_code"] == "0x0000"
+                               for n in nodes.values())

@@ -5,7 +5,6 @@ real vcan0 (through ../shared/ci/vcan-vm.sh: ``make test-vcan``)."""
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -14,11 +13,11 @@ import pytest
 
 from hil.cli import main
 from hil.errors import EXIT_OK
+from hil.reliability import netns
 from tests.can.conftest import count_cycles, read_log
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
-NETNS_SETUP = ("ip link set lo up && ip link set lo multicast on && ip route add 239.0.0.0/8 dev lo")
 
 SHORT = """name = "short"
 degrees = true
@@ -36,15 +35,13 @@ duration_s = 1.0
 
 
 def _netns_or_skip() -> None:
-    if shutil.which("unshare") is None or shutil.which("ip") is None:
-        pytest.skip("needs unshare and ip (util-linux, iproute2)")
-    r = subprocess.run(["unshare", "-n", "sh", "-c", NETNS_SETUP], capture_output=True, text=True)
-    if r.returncode != 0:
-        pytest.skip(f"cannot make a private network namespace here: {r.stderr.strip()}")
+    why = netns.problem()
+    if why is not None:
+        pytest.skip(why)
 
 
 def _in_netns(*args: str, timeout: float = 200) -> subprocess.CompletedProcess[str]:
-    cmd = f"{NETNS_SETUP} && exec {sys.executable} {HERE / 'udp_peer.py'} " + " ".join(args)
+    cmd = f"{netns.SETUP} && exec {sys.executable} {HERE / 'udp_peer.py'} " + " ".join(args)
     return subprocess.run(["unshare", "-n", "sh", "-c", cmd], cwd=ROOT, capture_output=True, text=True,
                           timeout=timeout)
 

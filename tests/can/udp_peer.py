@@ -15,7 +15,8 @@ import sys
 import time
 from pathlib import Path
 
-GROUP = "239.74.163.2"
+from hil.reliability.netns import GROUP
+
 ROOT = Path(__file__).resolve().parents[2]
 PY = sys.executable
 

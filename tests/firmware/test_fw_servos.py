@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import sys
 import threading
 import time
 import uuid
+from pathlib import Path
 
 import can
 
@@ -45,6 +47,23 @@ def test_servos_command_serves_six_nodes() -> None:
 def test_servos_refusals() -> None:
     assert main(["servos", "--interface", "no-such-interface", "--duration", "0.1"]) == EXIT_BACKEND
     assert main(["servos", "--interface", "virtual", "--nodes", "1-200"]) == EXIT_USAGE
+    assert main(["servos", "--interface", "virtual", "--twin", "--nodes", "1-3"]) == EXIT_USAGE
+    assert main(["servos", "--interface", "virtual", "--report", "/no/such/dir/r.json"]) == EXIT_USAGE
+
+
+def test_servos_moving_the_twin_report_their_end(tmp_path: Path) -> None:
+    report = tmp_path / "drives.json"
+    rc = main(["servos", "--interface", "virtual", "--channel", f"fw-twin-{uuid.uuid4().hex}", "--twin",
+               "--duration", "0.5", "--report", str(report)])
+    assert rc == 0
+    rep = json.loads(report.read_text())
+    assert sorted(rep["nodes"]) == ["1", "2", "3", "4", "5", "6"]
+    # Never enabled: waiting for a master, no error, servo off, the twin at rest at home.
+    assert {n["state"] for n in rep["nodes"].values()} == {"SWITCH_ON_DISABLED"}
+    assert {n["error_code"] for n in rep["nodes"].values()} == {"0x0000"}
+    assert all(n["pulse_ns"] == 0 for n in rep["nodes"].values())
+    assert 0.3 < rep["twin"]["time_s"] < 5.0 and rep["twin"]["max_constraint_gap_m"] < 1e-4
+    assert max(abs(p) for p in rep["positions_m"]) < 1e-3
 
 
 def test_servos_in_its_own_process_stops_on_sigterm() -> None:

@@ -8,7 +8,8 @@ import pytest
 
 from hil.config import load_config
 from hil.geometry import Platform
-from hil.reliability.soak import plan_parts, run_part, soak_ok
+from hil.reliability import netns
+from hil.reliability.soak import drives_ended_well, plan_parts, run_part, soak_ok
 
 
 @pytest.mark.slow
@@ -18,16 +19,7 @@ def test_short_soak_through_the_whole_chain(tmp_path: Path) -> None:
     parts = plan_parts(config, platform, tmp_path, sim_s=4.0, sim_rate_hz=1000.0,
                        can_rate_hz=None, wall_s=8.0, wall_rate_hz=50.0)
     assert [p.name for p in parts] == ["sim-can", "sim-twin", "wall-spiral", "wall-follow"]
-    results = []
-    for p in parts:
-        r = run_part(p, timeout_s=240.0)
-        if p.name.startswith("wall") and r["exit_code"] == 1 and all(
-                "0x8250" in f for f in r.get("faults") or ["?"]):
-            # Six virtual drives share the master's interpreter on a shared 2-core host: now
-            # and then their TPDO misses the deadline, and the master quick-stops as it must.
-            # That is the host, not the chain: the part runs once more (and must pass then).
-            r = run_part(p, timeout_s=240.0)
-        results.append(r)
+    results = [run_part(p, timeout_s=240.0) for p in parts]
     by = {r["part"]: r for r in results}
     for r in results:
         assert r["exit_code"] == 0, (r["part"], r.get("faults"), r.get("stderr"))
@@ -40,4 +32,16 @@ def test_short_soak_through_the_whole_chain(tmp_path: Path) -> None:
         assert wire["matched"] == by[name]["ticks"] > 0
     assert by["sim-can"]["rate_hz"] == 450.0 and by["sim-twin"]["rate_hz"] == 1000.0
     assert by["wall-follow"]["backend"] == "can"
+    # The wall-clock parts' drives and twin ran in a process of their own, as real drives do
+    # (where a private network namespace can be made), and ended without a fault.
+    for name in ("wall-spiral", "wall-follow"):
+        r = by[name]
+        if netns.problem() is None:
+            assert r["drives"].startswith("own process"), r["drives"]
+            rep = r["drives_report"]
+            assert drives_ended_well(rep), rep
+            assert rep["twin"]["time_s"] > 4.0 and rep["twin"]["max_constraint_gap_m"] < 1e-4
+            assert r["drives_rss_peak_mb"] > 0
+        else:
+            assert r["drives"].startswith("in the master's process"), r["drives"]
     assert soak_ok(results)

@@ -1,0 +1,44 @@
+"""What the virtual drives move, built from the config: the lead-screw model or the twin.
+
+One builder for both places the drives run: inside the master's process (the ``can``
+backend's ``--drives inprocess``) and in a process of their own (``stewart-hil servos``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from hil.config import Config
+from hil.errors import BackendError
+from hil.geometry import Platform
+
+
+def servo_calibration(config: Config) -> Any:
+    """How the servos read the drives' pulses: the config's pulse range over the stroke."""
+    from firmware_proto import ServoCalibration
+
+    return ServoCalibration(config.pwm.min_pulse_us, config.pwm.max_pulse_us, config.actuator.stroke_m)
+
+
+def make_plant(config: Config, platform: Platform, *, twin: bool,
+               start_stroke_m: Sequence[float] | None = None) -> Any:
+    """The plant of six drives; the twin imports pybullet, only when asked."""
+    from firmware_proto import LeadScrewPlant
+    from firmware_proto.plant import ActuatorSpec
+
+    act = config.actuator
+    if twin:
+        from sim.plant import TwinPlant
+        from sim.twin import Twin
+
+        try:
+            return TwinPlant(Twin(config, platform), servo_time_constant_s=ActuatorSpec().time_constant_s)
+        except BackendError:
+            raise
+        except Exception as exc:  # pybullet raises plain errors for a failed load
+            raise BackendError(f"can: cannot build the twin: {exc}") from exc
+    spec = ActuatorSpec(stroke_m=act.stroke_m, lead_m=act.lead_m, max_speed_m_s=act.max_speed_m_s,
+                        max_force_n=act.max_force_n)
+    start = list(start_stroke_m) if start_stroke_m is not None else None
+    return LeadScrewPlant(6, spec, initial_m=start)
