@@ -6,6 +6,12 @@ targets. The follower aims at the target's state one tick ahead (so a
 consistent feed is met exactly), and every target is checked against the
 workspace first: one outside is replaced by the last reachable pose on the way
 from the present pose toward it, at rest, and never passed on.
+
+A reachable target is not enough near the boundary: moving toward it, the
+jerk-limited stop there overshoots it. So each tick's next state is accepted
+only if the hardest stop from it (``Tracker.brake``) stays inside the workspace
+all the way; otherwise the tick brakes from the present state, whose own stop
+was checked a tick earlier. Starting at rest inside, every pose sent is inside.
 """
 
 from __future__ import annotations
@@ -25,6 +31,10 @@ Array = npt.NDArray[np.float64]
 
 # Two rounds of this many scale factors find the boundary to 1/CLAMP_POINTS² of the way.
 CLAMP_POINTS = 32
+# A stop is checked at this many points per tick of its duration (and at its end), up to
+# BRAKE_MAX_POINTS: a stop at these speeds moves well under a millimetre between points.
+BRAKE_POINTS_PER_TICK = 2
+BRAKE_MAX_POINTS = 64
 
 
 def clamp_to_workspace(platform: Platform, start: Array, target: Array) -> tuple[Array, bool]:
@@ -52,7 +62,8 @@ class Follower:
     velocity and acceleration for the end of that tick. ``jumps`` counts ticks
     on which Ruckig's one-tick plan to the target state was far longer than a
     tick (a detour) and was replaced (``mode_counts`` says by what);
-    ``clamped`` counts targets outside the workspace.
+    ``clamped`` counts targets outside the workspace; ``braked`` counts ticks
+    spent braking because the planned next state could not have stopped inside.
     """
 
     def __init__(
@@ -79,11 +90,20 @@ class Follower:
         self.acc = np.zeros(DOFS)
         self.jumps = 0
         self.clamped = 0
+        self.braked = 0
         self.ticks = 0
         self.last_mode = "rest"
         self.mode_counts: dict[str, int] = {}
         self._prev_pos: Array | None = None
         self._prev_vel: Array | None = None
+
+    def can_stop_inside(self, state: State) -> bool:
+        """Whether the hardest stop from ``state`` keeps every pose on the way reachable."""
+        traj = self.tracker.brake(state).traj
+        n = int(min(BRAKE_MAX_POINTS, np.ceil(traj.duration / self.dt * BRAKE_POINTS_PER_TICK) + 1))
+        ts = np.linspace(0.0, traj.duration, max(n, 2))
+        poses = np.array([traj.at_time(float(t))[0] for t in ts])
+        return bool(evaluate(self.platform, poses).ok.all())
 
     @property
     def state(self) -> State:
@@ -119,7 +139,12 @@ class Follower:
             step = self.tracker.step(here, (pos, vel, acc))
             if step.mode != "state":
                 self.jumps += 1
-        self.pose, self.vel, self.acc = state_at(step.traj, self.dt)
+        nxt = state_at(step.traj, self.dt)
+        if not self.can_stop_inside(nxt):
+            self.braked += 1
+            step = self.tracker.brake(here)
+            nxt = state_at(step.traj, self.dt)
+        self.pose, self.vel, self.acc = nxt
         self.last_mode = step.mode
         self.mode_counts[step.mode] = self.mode_counts.get(step.mode, 0) + 1
         self.ticks += 1

@@ -36,7 +36,7 @@ HORIZON_TICKS = 3
 @dataclass(frozen=True)
 class Step:
     traj: ruckig.Trajectory  # valid from the present state; sample at one tick
-    mode: str  # "state", "horizon" or "velocity" (after a jump), "rest" (stop at a pose)
+    mode: str  # "state", "horizon" or "velocity" (after a jump), "rest" (stop at a pose), "brake"
     planned_s: float  # the duration of the state plan (the jump detector's input)
 
 
@@ -67,6 +67,11 @@ class Tracker:
         self._rest_in.synchronization = ruckig.Synchronization.Phase
         self._rest_in.target_velocity = [0.0] * DOFS
         self._rest_in.target_acceleration = [0.0] * DOFS
+        self._brake_in = make_input(limits)
+        self._brake_in.control_interface = ruckig.ControlInterface.Velocity
+        self._brake_in.synchronization = ruckig.Synchronization.No
+        self._brake_in.target_velocity = [0.0] * DOFS
+        self._brake_in.target_acceleration = [0.0] * DOFS
         self._vel_in = make_input(limits)
         self._vel_in.control_interface = ruckig.ControlInterface.Velocity
         self._vel_in.synchronization = ruckig.Synchronization.No
@@ -92,6 +97,12 @@ class Tracker:
         self._rest_in.target_position = [float(x) for x in pose]
         traj = calculate(self._otg, self._rest_in, "tracking (stop)")
         return Step(traj, "rest", traj.duration)
+
+    def brake(self, state: State) -> Step:
+        """Stop as fast as the limits allow, each coordinate on its own, wherever that ends."""
+        set_current(self._brake_in, state)
+        traj = calculate(self._otg, self._brake_in, "tracking (brake)")
+        return Step(traj, "brake", traj.duration)
 
     def step(self, state: State, target: State) -> Step:
         """Plan this tick toward ``target`` (the state wanted one tick from now)."""

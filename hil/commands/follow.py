@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from hil import realtime
 from hil.backends import create_backend
 from hil.clock import make_clock
 from hil.commands.common import config_and_platform
@@ -66,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
     rate = args.rate or config.scheduler.rate_hz
     out_dir = Path(args.out) if args.out else None
     clock = make_clock(args.clock)
+    rt = realtime.enter(args.rt_priority)  # before the feed and the backend start threads
 
     motions: list[LiveMotion] = []
     # Opened before the backend, so a port in use is refused before anything is powered.
@@ -92,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
         progress.done()
         s = result.summary
         s["connection"] = connection
+        s["realtime"] = rt
         s["feed"] = feed.summary()
     s["cue"] = cue.summary()
     motion = motions[0] if motions else None
@@ -99,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
     s["follower"] = None if follower is None else {
         "jumps": follower.jumps,
         "clamped": follower.clamped,
+        "braked": follower.braked,
         "mode_counts": dict(follower.mode_counts),
         "ticks": follower.ticks,
     }
@@ -121,7 +125,8 @@ def run(args: argparse.Namespace) -> int:
         f = s["follow"]
         print(f"  {'follower':<20} {f['tracking_max_err_mm']:.3f} mm / "
               f"{f['tracking_max_err_deg']:.3f}° max off the cue; "
-              f"{s['follower']['jumps']:d} jumps, {s['follower']['clamped']:d} clamped")
+              f"{s['follower']['jumps']:d} jumps, {s['follower']['clamped']:d} clamped, "
+              f"{s['follower']['braked']:d} braked at the boundary")
     if out_dir is not None:
         print(f"wrote {out_dir / 'telemetry.csv'} and {out_dir / 'summary.json'}")
     return result.exit_code

@@ -185,7 +185,7 @@ def test_follows_a_synthetic_flight_on_mirror(tmp_path: Path, platform: Platform
     assert s["feed"]["accepted"]["ATTITUDE"] > 50 and s["feed"]["accepted"]["HIGHRES_IMU"] > 50
     assert s["feed"]["loss_events"] == 0 and s["feed"]["force_source"] == "HIGHRES_IMU"
     assert s["cue"]["fade_ins"] == 1 and s["cue"]["fade_outs"] == 0
-    assert set(s["follower"]) >= {"jumps", "clamped", "mode_counts"}
+    assert set(s["follower"]) >= {"jumps", "clamped", "braked", "mode_counts"}
     assert sum(s["follower"]["mode_counts"].values()) == s["follower"]["ticks"]
     assert s["follow"]["follow_ticks"] == 200 and s["follow"]["samples"] > 50
     dev = np.abs(poses(rows, "follow") - NEUTRAL)

@@ -112,3 +112,39 @@ def test_non_finite_target_is_an_error(bad: float, config: Config, platform: Pla
 def test_unreachable_initial_pose_is_refused(config: Config, platform: Platform) -> None:
     with pytest.raises(WorkspaceError):
         Follower(config, platform, RATE, platform.neutral_pose + np.array([0, 0, 0.5, 0, 0, 0]))
+
+
+@pytest.mark.parametrize("seed", range(24))
+def test_sweeping_past_the_boundary_never_leaves_the_workspace(
+        seed: int, config: Config, platform: Platform) -> None:
+    # A target sweeping at speed far past the workspace in a random direction: a reachable
+    # clamped target is not enough (the jerk-limited stop at the boundary would overshoot
+    # it; seed 11 did by 2 ticks before the stop was checked), every pose sent must be inside.
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=6)
+    d[:3] *= 0.15 / np.linalg.norm(d[:3])
+    d[3:] *= 0.6 / np.linalg.norm(d[3:])
+    w = 2 * math.pi * rng.uniform(0.2, 1.5)
+    follower = Follower(config, platform, RATE, platform.neutral_pose)
+    out = []
+    for k in range(300):
+        s, c = math.sin(w * k * DT), math.cos(w * k * DT)
+        out.append(follower.update(platform.neutral_pose + d * s, d * w * c, -d * w * w * s)[0])
+    poses = np.array(out)
+    assert evaluate(platform, poses).ok.all()
+    assert follower.clamped > 0  # it did ram the boundary
+    assert_within_limits(poses, DT, config.planner, rel=1e-3)
+    assert sum(follower.mode_counts.values()) == follower.ticks == 300
+
+
+def test_brake_keeps_the_limits_and_comes_to_rest(config: Config, platform: Platform) -> None:
+    follower = Follower(config, platform, RATE, platform.neutral_pose)
+    v = np.asarray(config.planner.max_velocity) * 0.9
+    step = follower.tracker.brake((platform.neutral_pose, v, np.zeros(6)))
+    assert step.mode == "brake" and step.traj.duration > 0
+    _, v_end, a_end = step.traj.at_time(step.traj.duration)
+    np.testing.assert_allclose(v_end, 0.0, atol=1e-9)
+    np.testing.assert_allclose(a_end, 0.0, atol=1e-9)
+    ts = np.linspace(0, step.traj.duration, 200)
+    vel = np.array([step.traj.at_time(float(t))[1] for t in ts])
+    assert (np.abs(vel) <= np.asarray(config.planner.max_velocity) * (1 + 1e-9)).all()
