@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hil import realtime
 from hil.backends import create_backend
 from hil.clock import make_clock
 from hil.commands.common import config_and_platform
@@ -53,6 +54,7 @@ def run_trajectory(
             preflight.require_ok(ph.trajectory, platform, rate, max_leg_speed_m_s=vmax)
         return motion
 
+    rt = realtime.enter(getattr(args, "rt_priority", 0))  # before the backend starts threads
     options = backend_options(args, str(out_dir) if out_dir else None)
     options["rate_hz"] = rate
     backend = create_backend(args.backend, config, platform, options)
@@ -65,6 +67,7 @@ def run_trajectory(
         result = runner.run()
     progress.done()
     result.summary["trajectory"] = name
+    result.summary["realtime"] = rt
     if out_dir is not None:
         import json
 

@@ -46,6 +46,13 @@ def add_backend_arguments(p: argparse.ArgumentParser, default_backend: str = "mi
     s.add_argument("--gui", action="store_true", help="open PyBullet's window")
     s.add_argument("--snapshot", action="store_true", help="write a PNG of the twin at the end")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    add_realtime_argument(p)
+
+
+def add_realtime_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                   help="run at SCHED_FIFO priority N with memory locked (default 0: normal "
+                        "scheduling); needs root or CAP_SYS_NICE")
 
 
 def backend_options(args: argparse.Namespace, out_dir: str | None) -> dict[str, Any]:

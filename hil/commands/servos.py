@@ -16,7 +16,9 @@ import time
 from pathlib import Path
 from typing import Any
 
+from hil import realtime
 from hil.commands.common import config_and_platform
+from hil.commands.runcommon import add_realtime_argument
 from hil.errors import InputError
 
 
@@ -31,6 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--twin", action="store_true",
                         help="the six drives move the PyBullet twin (needs nodes of six legs)")
     parser.add_argument("--report", metavar="FILE", help="write the drives' final states as JSON")
+    add_realtime_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -57,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
                   LeadScrewPlant(len(nodes), ActuatorSpec(stroke_m=act.stroke_m, lead_m=act.lead_m,
                                                           max_speed_m_s=act.max_speed_m_s,
                                                           max_force_n=act.max_force_n)))
+    rt = realtime.enter(args.rt_priority)  # before the drives' thread starts
     bus = open_bus(args.interface, args.channel, args.bitrate)
     line = (f"stewart-hil servos: nodes {args.nodes} on {args.interface}:{args.channel}"
             + (f" at {args.bitrate} bit/s" if args.bitrate else "")
@@ -65,7 +69,9 @@ def run(args: argparse.Namespace) -> int:
 
     def write_report(group: Any) -> None:
         if report is not None:
-            report.write_text(json.dumps(final_report(group, time.monotonic() - started), indent=2) + "\n")
+            rep = final_report(group, time.monotonic() - started)
+            rep["realtime"] = rt
+            report.write_text(json.dumps(rep, indent=2) + "\n")
 
     try:
         return run_servos(bus, nodes, duration_s=args.duration, tick_s=args.tick_ms / 1000.0,

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from hil import realtime
 from hil.commands.common import config_and_platform
 from hil.errors import EXIT_FAULT, EXIT_OK, InputError
 from hil.reliability.soak import plan_parts, run_part, soak_ok
@@ -21,6 +22,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--wall-rate", type=float, default=50.0, help="rate of the wall-clock parts (Hz)")
     p.add_argument("--only", metavar="A,B", help="parts: sim-can, sim-twin, wall-spiral, wall-follow")
     p.add_argument("--out", default="out/soak", help="output directory")
+    p.add_argument("--rt-priority", type=int, default=50, metavar="N",
+                   help="wall-clock parts: the master at SCHED_FIFO N, the drives at N+1, where "
+                        "permitted (default 50; 0: normal scheduling)")
 
 
 def _row(r: dict[str, Any]) -> str:
@@ -60,10 +64,13 @@ def run(args: argparse.Namespace) -> int:
         v = getattr(args, key)
         if not v > 0:
             raise InputError(f"--{key.replace('_', '-')} {v!r}: must be > 0")
+    lo, hi = realtime.priority_range()
+    if args.rt_priority and not lo <= args.rt_priority < hi:
+        raise InputError(f"--rt-priority {args.rt_priority}: must be 0 (off) or {lo}..{hi - 1}")
     out = Path(args.out)
     parts = plan_parts(config, platform, out, sim_s=args.sim_s, sim_rate_hz=args.sim_rate,
                        can_rate_hz=args.can_rate, wall_s=args.wall_s, wall_rate_hz=args.wall_rate,
-                       config_path=getattr(args, "config", None))
+                       config_path=getattr(args, "config", None), rt_priority=args.rt_priority)
     if args.only:
         wanted = {p.strip() for p in args.only.split(",")}
         unknown = wanted - {p.name for p in parts}

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hil import realtime
 from hil.config import Config
 from hil.geometry import Platform
 from hil.reliability import netns
@@ -248,6 +249,7 @@ def plan_parts(
     wall_s: float,
     wall_rate_hz: float,
     config_path: str | None = None,
+    rt_priority: int = 0,
 ) -> list[Part]:
     from trajectories import library
 
@@ -269,20 +271,27 @@ def plan_parts(
         parts.append(Part(name, argv, d, d / "can.log" if name == "sim-can" else None))
     half = wall_s / 2
     why = netns.problem()
-    tail = ["--rate", str(wall_rate_hz), "--quiet"]
+    rt_why = realtime.problem() if rt_priority else "not asked for"
+    # The drives a step above the master, as separate hardware would not wait for it.
+    rt_master = ["--rt-priority", str(rt_priority)] if rt_why is None else []
+    rt_drives = ["--rt-priority", str(rt_priority + 1)] if rt_why is None else []
+    rt_note = (f"SCHED_FIFO {rt_priority} (drives {rt_priority + 1})" if rt_why is None
+               else f"normal scheduling ({rt_why})")
+    tail = ["--rate", str(wall_rate_hz), "--quiet", *rt_master]
 
     def wall_part(name: str, master: list[str], sender: list[str] | None) -> Part:
         d = out / name
         if why is not None:  # the drives (and twin) in the master's process
             return Part(name, [*cli, *master, *on_drives(d), "--out", str(d), *tail], d, d / "can.log",
-                        sender=sender, drives=f"in the master's process ({why})")
+                        sender=sender, drives=f"in the master's process ({why}); {rt_note}")
         chain = ["--backend", "can", "--interface", "udp_multicast", "--channel", netns.GROUP,
                  "--drives", "external", "--can-log", str(d / "can.log")]
         drives = [*cli, "servos", "--twin", "--interface", "udp_multicast", "--channel", netns.GROUP,
-                  "--report", str(d / "drives.json")]
+                  "--report", str(d / "drives.json"), *rt_drives]
         argv = netns.command([*cli, *master, *chain, "--out", str(d), *tail], d / "peers",
                              ready_peers=[drives], peers=[sender] if sender else [])
-        return Part(name, argv, d, d / "can.log", drives="own process, udp_multicast, private netns",
+        return Part(name, argv, d, d / "can.log",
+                    drives=f"own process, udp_multicast, private netns; {rt_note}",
                     peers_dir=d / "peers", drives_report=d / "drives.json")
 
     reps = max(1, math.ceil(half / spiral_s))
