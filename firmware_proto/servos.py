@@ -15,6 +15,7 @@ from firmware_proto.group import DriveGroup
 from firmware_proto.plant import Plant
 from firmware_proto.virtual_drive import ServoCalibration
 from hil.errors import BackendError
+from hil.realtime import frozen_heap
 
 
 def open_bus(interface: str, channel: str, bitrate: int | None) -> can.BusABC:
@@ -31,12 +32,13 @@ def run_servos(bus: can.BusABC, nodes: Sequence[int], duration_s: float | None =
                tick_s: float = 0.001, stop: threading.Event | None = None,
                on_ready: Callable[[], None] | None = None, plant: Plant | None = None,
                servo: ServoCalibration | None = None,
-               on_stop: Callable[[DriveGroup], None] | None = None) -> int:
+               on_stop: Callable[[DriveGroup, dict[str, Any]], None] | None = None) -> int:
     """Serve ``nodes`` on ``bus`` until ``stop`` is set, ``duration_s`` passes, or SIGTERM/SIGINT.
 
     ``on_ready`` runs once the drives are up and the signals are handled, so a
     supervisor that waits for it may signal the process from then on; ``on_stop``
-    gets the stopped group (its drives' last states) before the bus is let go.
+    gets the stopped group (its drives' last states) and the garbage collector's
+    pauses meanwhile, before the bus is let go.
     """
     stop = stop or threading.Event()
     previous: dict[signal.Signals, Any] = {}
@@ -48,18 +50,21 @@ def run_servos(bus: can.BusABC, nodes: Sequence[int], duration_s: float | None =
             previous[sig] = signal.signal(sig, _on_signal)
     group = DriveGroup(bus, nodes, plant=plant, servo=servo)
     end = None if duration_s is None else time.monotonic() + duration_s
-    group.start(tick_s=tick_s)
-    try:
-        if on_ready is not None:
-            on_ready()
-        while not stop.is_set():
-            if end is not None and time.monotonic() >= end:
-                break
-            stop.wait(0.05 if end is None else max(0.0, min(0.05, end - time.monotonic())))
-    finally:
-        group.stop()
-        if on_stop is not None:
-            on_stop(group)
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
+    # Full garbage collections would walk every object with the interpreter lock held
+    # (tens of ms with pybullet and numpy loaded): the drives' thread past a TPDO deadline.
+    with frozen_heap() as pauses:
+        group.start(tick_s=tick_s)
+        try:
+            if on_ready is not None:
+                on_ready()
+            while not stop.is_set():
+                if end is not None and time.monotonic() >= end:
+                    break
+                stop.wait(0.05 if end is None else max(0.0, min(0.05, end - time.monotonic())))
+        finally:
+            group.stop()
+            if on_stop is not None:
+                on_stop(group, pauses.as_dict())
+            for signum, handler in previous.items():
+                signal.signal(signum, handler)
     return 0

@@ -1,4 +1,4 @@
-"""Real-time scheduling for a process on the wall clock: SCHED_FIFO and locked memory.
+"""Real-time behaviour of a process on the wall clock: SCHED_FIFO, locked memory, short GC pauses.
 
 A 50 Hz loop with a 16 ms TPDO deadline shares the host with everything else on
 it; under load the kernel may hold a normal process off for tens of milliseconds,
@@ -10,9 +10,13 @@ before any thread starts: threads inherit the policy of the thread that made the
 from __future__ import annotations
 
 import ctypes
+import gc
 import os
 import subprocess
 import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 from hil.errors import InputError
@@ -55,3 +59,47 @@ def problem() -> str | None:
         last = (r.stderr.strip().splitlines() or ["?"])[-1]
         return f"SCHED_FIFO not permitted: {last}"
     return None
+
+
+class GcPauses:
+    """The longest garbage-collection pause per generation while it is installed (ms)."""
+
+    def __init__(self) -> None:
+        self.max_ms = [0.0, 0.0, 0.0]
+        self.count = [0, 0, 0]
+        self._t0 = 0.0
+
+    def __call__(self, phase: str, info: dict[str, int]) -> None:
+        if phase == "start":
+            self._t0 = time.perf_counter()
+            return
+        g = info.get("generation", 2)
+        self.count[g] += 1
+        self.max_ms[g] = max(self.max_ms[g], 1000.0 * (time.perf_counter() - self._t0))
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"max_pause_ms": {f"gen{g}": round(v, 3) for g, v in enumerate(self.max_ms)},
+                "collections": {f"gen{g}": n for g, n in enumerate(self.count)}}
+
+
+@contextmanager
+def frozen_heap() -> Iterator[GcPauses]:
+    """While a loop runs, full collections walk only what it allocated since it began.
+
+    A full (generation 2) collection walks every tracked object: with numpy,
+    canopen, ruckig and pybullet loaded that took 10 to 47 ms here, with the
+    interpreter lock held, once every few minutes of churn: a late TPDO from
+    drives in Python, a late tick in the master. ``gc.freeze`` moves what exists
+    now out of the collector's sight; call it again once set-up is done to add
+    what set-up made. Undone at the end, so a long-lived caller (a test process)
+    collects it all again.
+    """
+    pauses = GcPauses()
+    gc.collect()
+    gc.freeze()
+    gc.callbacks.append(pauses)
+    try:
+        yield pauses
+    finally:
+        gc.callbacks.remove(pauses)
+        gc.unfreeze()

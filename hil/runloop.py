@@ -14,6 +14,7 @@ second stop request disables at once.
 
 from __future__ import annotations
 
+import gc
 import json
 import logging
 import math
@@ -24,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from hil import realtime
 from hil.backends.base import Backend, Feedback, Setpoint
 from hil.clock import Clock
 from hil.config import Config
@@ -108,6 +110,7 @@ class Runner:
         self.events: list[str] = []
         self._peaks = _Peaks()
         self._source: object = None  # the main motion source, for its summary
+        self._gc: realtime.GcPauses | None = None
 
     # -- one tick -------------------------------------------------------------------------
     def _command(self, t_s: float, pose: list[float], vel: list[float]) -> Setpoint:
@@ -166,6 +169,11 @@ class Runner:
 
     # -- the run ----------------------------------------------------------------------------
     def run(self) -> RunResult:
+        with realtime.frozen_heap() as pauses:
+            self._gc = pauses
+            return self._run()
+
+    def _run(self) -> RunResult:
         period = 1.0 / self.rate_hz
         sched = Scheduler(self.clock, self.rate_hz, max_skip=self.config.scheduler.max_skip,
                           warn_interval_s=self.config.scheduler.warn_interval_s, warn=log.warning)
@@ -182,6 +190,7 @@ class Runner:
         try:
             self.backend.connect()
             fb = self.backend.enable()
+            gc.freeze()  # what bring-up made, out of the full collections' way too
             start_pose = self._measured_pose(fb, None)
             if start_pose is None:
                 raise StewartError("the measured legs at enable give no pose (FK did not converge)")
@@ -287,6 +296,7 @@ class Runner:
         self._model_dynamics(flush=True)
         summary = self._summary(sched, track, ticks, t_end, stopped_by, exit_code)
         summary["motion_delay_s"] = lag
+        summary["gc"] = self._gc.as_dict() if self._gc is not None else None
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

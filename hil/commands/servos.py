@@ -67,10 +67,11 @@ def run(args: argparse.Namespace) -> int:
             + (" moving the twin" if args.twin else ""))
     started = time.monotonic()
 
-    def write_report(group: Any) -> None:
+    def write_report(group: Any, gc_pauses: dict[str, Any]) -> None:
         if report is not None:
             rep = final_report(group, time.monotonic() - started)
             rep["realtime"] = rt
+            rep["gc"] = gc_pauses
             report.write_text(json.dumps(rep, indent=2) + "\n")
 
     try:

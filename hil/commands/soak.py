@@ -11,6 +11,7 @@ from hil import realtime
 from hil.commands.common import config_and_platform
 from hil.errors import EXIT_FAULT, EXIT_OK, InputError
 from hil.reliability.soak import plan_parts, run_part, soak_ok
+from hil.reliability.wallsoak import run_wall_part
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -55,7 +56,21 @@ def _drives(r: dict[str, Any]) -> str:
     return (f"\n               drives: {r['drives']}; ended {states}, codes {codes}; "
             f"RSS {r.get('drives_rss_start_mb', 0):.1f} → {r.get('drives_rss_end_mb', 0):.1f} MB"
             + ("" if force is None else f"; twin peak leg force {force:.0f} N, "
-               f"{twin.get('saturated_steps')} drive steps at the limit"))
+               f"{twin.get('saturated_steps')} drive steps at the limit")
+            + _host(r))
+
+
+def _host(r: dict[str, Any]) -> str:
+    h = r.get("host")
+    if h is None:
+        return ""
+    line = (f"\n               host: longest wake-up delay {h['worst_ms']:.1f} ms, "
+            f"{h['stalls_over_threshold']} over {h['threshold_ms']:g} ms, steal {h['steal_s']:.2f} s")
+    for i, stop in enumerate(r.get("host_stops", [])):
+        line += (f"\n               stopped after {stop['after_s']:.0f} s in a host stall of "
+                 f"{stop['host_stall_ms']:.0f} ms ({stop['fault']})"
+                 + ("; went on" if i + 1 < r.get("segments", 1) else ""))
+    return line
 
 
 def run(args: argparse.Namespace) -> int:
@@ -82,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
     for part in parts:
         print(f"soak: {part.name} ...", flush=True)
         timeout = (3.0 * args.sim_s if part.name.startswith("sim") else args.wall_s) + 300.0
-        r = run_part(part, timeout)
+        r = run_wall_part(part, timeout) if part.remake is not None else run_part(part, timeout)
         results.append(r)
         print("  " + _row(r), flush=True)
     ok = soak_ok(results)

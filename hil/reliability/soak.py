@@ -29,7 +29,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -41,6 +41,8 @@ from hil.reliability import netns
 from hil.reliability.wire import WireCheck, compare
 
 CLI = [sys.executable, "-m", "hil.cli"]
+# A master that stops on a fault is gone within a few seconds (quick stop, disable, files).
+FINAL_WINDOW_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -53,6 +55,10 @@ class Part:
     drives: str | None = None  # where the virtual drives ran, for the report
     peers_dir: Path | None = None  # the namespace's peers: their logs and pid files
     drives_report: Path | None = None  # what ``servos --report`` wrote at its end
+    probe: list[str] | None = None  # hil.reliability.hostprobe beside a wall-clock part
+    seconds: float | None = None  # a wall-clock part's length
+    # The same wall-clock part again for the seconds left, as segment k (after a host stall).
+    remake: Callable[[float, int], Part] | None = None
 
 
 def _free_udp_port() -> int:
@@ -105,6 +111,10 @@ def run_part(part: Part, timeout_s: float) -> dict[str, Any]:
     if part.peers_dir is not None:
         for old in part.peers_dir.glob("peer-*"):
             old.unlink()
+    probe = None
+    if part.probe is not None:
+        (part.out / "hostprobe.json").unlink(missing_ok=True)
+        probe = subprocess.Popen([*part.probe, str(part.out / "hostprobe.json")])
     sender = None
     if part.sender is not None:
         sender = subprocess.Popen(part.sender, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -132,6 +142,7 @@ def run_part(part: Part, timeout_s: float) -> dict[str, Any]:
                 peer_hwm = max(peer_hwm, rp[1])
         time.sleep(0.25)
     proc.wait()
+    ended = time.monotonic()
     out_f.close()
     err_f.close()
     err = (part.out / "stderr.txt").read_text()
@@ -140,6 +151,10 @@ def run_part(part: Part, timeout_s: float) -> dict[str, Any]:
         sender.terminate()
         sender.wait(timeout=10)
     result: dict[str, Any] = {"part": part.name, "exit_code": proc.returncode, "wall_s": wall}
+    if probe is not None:
+        probe.terminate()
+        probe.wait(timeout=10)
+        result["host"] = _host_report(part.out / "hostprobe.json", ended)
     if part.drives is not None:
         result["drives"] = part.drives
     if part.drives_report is not None:
@@ -163,6 +178,7 @@ def run_part(part: Part, timeout_s: float) -> dict[str, Any]:
             "faults",
             "backend",
             "clock",
+            "gc",
         ):
             result[key] = s.get(key)
     else:
@@ -210,6 +226,21 @@ def _peer_pids(part: Part) -> list[int]:
         except (OSError, ValueError):
             continue  # being written
     return pids
+
+
+def _host_report(path: Path, ended_monotonic: float) -> dict[str, Any] | None:
+    """The probe's account; its stalls of the last seconds before the master ended, by age."""
+    try:
+        rep = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    longest = sorted(rep["stalls"], key=lambda s: -s[1])[:5]
+    final = [[round(ended_monotonic - t, 3), round(1000.0 * d, 1)] for t, d in rep["stalls"]
+             if 0.0 <= ended_monotonic - t <= FINAL_WINDOW_S]
+    return {"worst_ms": rep["worst_ms"], "stalls_over_threshold": rep["stalls_over_threshold"],
+            "threshold_ms": rep["threshold_ms"], "steal_s": rep["steal_s"],
+            "longest_ms": [round(1000.0 * s[1], 1) for s in longest],
+            "final_stalls_s_ms": final, "realtime": rep["realtime"]}
 
 
 def _drives_report(path: Path, wait_s: float = 20.0) -> dict[str, Any] | None:
@@ -278,12 +309,28 @@ def plan_parts(
     rt_note = (f"SCHED_FIFO {rt_priority} (drives {rt_priority + 1})" if rt_why is None
                else f"normal scheduling ({rt_why})")
     tail = ["--rate", str(wall_rate_hz), "--quiet", *rt_master]
+    # Above both: it measures the host, and must not be held off by the chain itself.
+    probe = [sys.executable, "-m", "hil.reliability.hostprobe",
+             *(["--rt-priority", str(rt_priority + 2)] if rt_why is None else [])]
 
-    def wall_part(name: str, master: list[str], sender: list[str] | None) -> Part:
-        d = out / name
+    def wall_part(name: str, seconds: float, segment: int = 1) -> Part:
+        d = out / (name if segment == 1 else f"{name}-{segment}")
+        sender = None
+        if name == "wall-spiral":
+            master = ["run", "spiral", "--repeat", str(max(1, math.ceil(seconds / spiral_s))),
+                      "--clock", "wall"]
+        else:
+            port = _free_udp_port()
+            master = ["follow", f"udpin:127.0.0.1:{port}", "--duration", f"{seconds:g}"]
+            sender = [sys.executable, "-m", "hil.mavlink.sender", "--connection",
+                      f"udpout:127.0.0.1:{port}", "--duration", f"{seconds + 60:g}"]
+        def remake(left_s: float, k: int) -> Part:
+            return wall_part(name, left_s, k)
+
         if why is not None:  # the drives (and twin) in the master's process
             return Part(name, [*cli, *master, *on_drives(d), "--out", str(d), *tail], d, d / "can.log",
-                        sender=sender, drives=f"in the master's process ({why}); {rt_note}")
+                        sender=sender, drives=f"in the master's process ({why}); {rt_note}",
+                        probe=probe, seconds=seconds, remake=remake)
         chain = ["--backend", "can", "--interface", "udp_multicast", "--channel", netns.GROUP,
                  "--drives", "external", "--can-log", str(d / "can.log")]
         drives = [*cli, "servos", "--twin", "--interface", "udp_multicast", "--channel", netns.GROUP,
@@ -292,15 +339,11 @@ def plan_parts(
                              ready_peers=[drives], peers=[sender] if sender else [])
         return Part(name, argv, d, d / "can.log",
                     drives=f"own process, udp_multicast, private netns; {rt_note}",
-                    peers_dir=d / "peers", drives_report=d / "drives.json")
+                    peers_dir=d / "peers", drives_report=d / "drives.json",
+                    probe=probe, seconds=seconds, remake=remake)
 
-    reps = max(1, math.ceil(half / spiral_s))
-    parts.append(wall_part("wall-spiral", ["run", "spiral", "--repeat", str(reps), "--clock", "wall"], None))
-    port = _free_udp_port()
-    sender = [sys.executable, "-m", "hil.mavlink.sender", "--connection", f"udpout:127.0.0.1:{port}",
-              "--duration", f"{half + 60:g}"]
-    parts.append(wall_part("wall-follow", ["follow", f"udpin:127.0.0.1:{port}", "--duration", f"{half:g}"],
-                           sender))
+    parts.append(wall_part("wall-spiral", half))
+    parts.append(wall_part("wall-follow", half))
     return parts
 
 

@@ -10,6 +10,7 @@ from hil.config import load_config
 from hil.geometry import Platform
 from hil.reliability import netns
 from hil.reliability.soak import drives_ended_well, plan_parts, run_part, soak_ok
+from hil.reliability.wallsoak import run_wall_part
 
 
 @pytest.mark.slow
@@ -19,7 +20,9 @@ def test_short_soak_through_the_whole_chain(tmp_path: Path) -> None:
     parts = plan_parts(config, platform, tmp_path, sim_s=4.0, sim_rate_hz=1000.0,
                        can_rate_hz=None, wall_s=8.0, wall_rate_hz=50.0)
     assert [p.name for p in parts] == ["sim-can", "sim-twin", "wall-spiral", "wall-follow"]
-    results = [run_part(p, timeout_s=240.0) for p in parts]
+    # As make soak runs them: a wall-clock part stopped by a host stall (the probe saw it) counts
+    # as the stop it is, and its time left is run again (here too short to bother).
+    results = [run_wall_part(p, 240.0) if p.remake is not None else run_part(p, 240.0) for p in parts]
     by = {r["part"]: r for r in results}
     for r in results:
         assert r["exit_code"] == 0, (r["part"], r.get("faults"), r.get("stderr"))
@@ -42,6 +45,7 @@ def test_short_soak_through_the_whole_chain(tmp_path: Path) -> None:
             assert drives_ended_well(rep), rep
             assert rep["twin"]["time_s"] > 4.0 and rep["twin"]["max_constraint_gap_m"] < 1e-4
             assert r["drives_rss_peak_mb"] > 0
+            assert r["host"]["worst_ms"] > 0  # the host probe ran beside it
         else:
             assert r["drives"].startswith("in the master's process"), r["drives"]
     assert soak_ok(results)
