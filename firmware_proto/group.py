@@ -49,6 +49,7 @@ class DriveGroup:
         self.loopback = loopback
         self.send_errors = 0
         self.frames_in = 0
+        self.late_max_s = 0.0  # wall clock: the latest a drive tick ran after it was due
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -132,6 +133,7 @@ class DriveGroup:
                     self.deliver(frame)
                 continue
             now = clock()
+            self.late_max_s = max(self.late_max_s, now - deadline)
             self._advance(now - last)
             last = now
             deadline += tick_s

@@ -91,6 +91,7 @@ def final_report(group: Any, uptime_s: float) -> dict[str, Any]:
         "uptime_s": uptime_s,
         "frames_in": group.frames_in,
         "send_errors": group.send_errors,
+        "tick_late_max_ms": 1000.0 * group.late_max_s,
         "nodes": {str(n): {"state": d.state.name, "error_code": f"0x{d.core.read(0x603F):04X}",
                            "pulse_ns": d.core.pulse_ns} for n, d in group.drives.items()},
         "positions_m": group.plant.positions_m(),

@@ -54,7 +54,8 @@ def _drives(r: dict[str, Any]) -> str:
     twin = rep.get("twin") or {}
     force = twin.get("peak_force_n")
     return (f"\n               drives: {r['drives']}; ended {states}, codes {codes}; "
-            f"RSS {r.get('drives_rss_start_mb', 0):.1f} → {r.get('drives_rss_end_mb', 0):.1f} MB"
+            f"RSS {r.get('drives_rss_start_mb', 0):.1f} → {r.get('drives_rss_end_mb', 0):.1f} MB; "
+            f"tick late max {rep.get('tick_late_max_ms', float('nan')):.1f} ms"
             + ("" if force is None else f"; twin peak leg force {force:.0f} N, "
                f"{twin.get('saturated_steps')} drive steps at the limit")
             + _host(r))

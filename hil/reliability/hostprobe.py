@@ -2,8 +2,9 @@
 
     python -m hil.reliability.hostprobe OUT_JSON [--rt-priority N] [--threshold-ms 5]
 
-Runs until SIGTERM/SIGINT, then writes every wake-up later than the threshold
-(CLOCK_MONOTONIC start and length), the largest, and the CPU time the
+One process pinned to each CPU. Runs until SIGTERM/SIGINT, then writes every
+wake-up later than the threshold (CLOCK_MONOTONIC start and length, any CPU),
+the largest, and the CPU time the
 hypervisor took from this machine meanwhile (``steal`` in /proc/stat). A soak
 runs it beside each wall-clock part: when the master stops on a late TPDO, a
 stall seen here at the same moment, by a process that shares nothing with the
@@ -14,7 +15,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
+import subprocess
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -41,27 +45,10 @@ def stalls_near(report: dict[str, Any], t_monotonic: float, window_s: float = 1.
     return [s for s in report.get("stalls", []) if abs(s[0] - t_monotonic) <= window_s]
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m hil.reliability.hostprobe")
-    p.add_argument("out")
-    p.add_argument("--rt-priority", type=int, default=0)
-    p.add_argument("--threshold-ms", type=float, default=5.0)
-    args = p.parse_args(argv)
-    from hil import realtime
-
-    rt = realtime.enter(args.rt_priority)
-    stop = [False]
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop[0] = True
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
-    threshold = args.threshold_ms / 1000.0
+def _probe(threshold_s: float, stop: list[bool]) -> dict[str, Any]:
     stalls: list[list[float]] = []
     worst = 0.0
     wakes = 0
-    steal0 = steal_s()
     t0 = last = time.monotonic()
     while not stop[0]:
         time.sleep(_SLEEP_S)
@@ -69,21 +56,69 @@ def main(argv: Sequence[str] | None = None) -> int:
         late = now - last - _SLEEP_S
         wakes += 1
         worst = max(worst, late)
-        if late > threshold and len(stalls) < MAX_STALLS:
+        if late > threshold_s and len(stalls) < MAX_STALLS:
             stalls.append([last, late])
         last = now
+    return {"duration_s": last - t0, "wakes": wakes, "stalls": stalls, "worst_ms": 1000.0 * worst}
+
+
+def _merge(parts: list[dict[str, Any]]) -> dict[str, Any]:
+    stalls = sorted(s for p in parts for s in p["stalls"])
+    return {"duration_s": max(p["duration_s"] for p in parts), "wakes": sum(p["wakes"] for p in parts),
+            "stalls": stalls, "worst_ms": max(p["worst_ms"] for p in parts),
+            "per_cpu_worst_ms": {str(p["cpu"]): p["worst_ms"] for p in parts}}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m hil.reliability.hostprobe")
+    p.add_argument("out")
+    p.add_argument("--rt-priority", type=int, default=0)
+    p.add_argument("--threshold-ms", type=float, default=5.0)
+    p.add_argument("--cpu", type=int, default=None,
+                   help="probe this CPU only (default: one pinned child process per CPU, merged)")
+    args = p.parse_args(argv)
+    from hil import realtime
+
+    stop = [False]
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop[0] = True
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    out = Path(args.out)
+    if args.cpu is not None:
+        # On a kernel without full preemption a long kernel path holds one CPU even from a
+        # SCHED_FIFO task: only a probe on that CPU sees it.
+        os.sched_setaffinity(0, {args.cpu})
+        rt = realtime.enter(args.rt_priority)
+        rep = _probe(args.threshold_ms / 1000.0, stop)
+        out.write_text(json.dumps({**rep, "cpu": args.cpu, "realtime": rt}) + "\n")
+        return 0
+    steal0 = steal_s()
+    cpus = sorted(os.sched_getaffinity(0))
+    children = [subprocess.Popen([sys.executable, "-m", "hil.reliability.hostprobe", f"{out}.cpu{c}",
+                                  "--cpu", str(c), "--rt-priority", str(args.rt_priority),
+                                  "--threshold-ms", str(args.threshold_ms)]) for c in cpus]
+    while not stop[0] and all(c.poll() is None for c in children):
+        time.sleep(0.1)
+    for c in children:
+        c.send_signal(signal.SIGTERM)
+    parts = []
+    for c, cpu in zip(children, cpus, strict=True):
+        c.wait(timeout=10)
+        part_path = Path(f"{out}.cpu{cpu}")
+        if part_path.exists():
+            parts.append(json.loads(part_path.read_text()))
+            part_path.unlink()
+    if not parts:
+        return 1
     steal1 = steal_s()
-    report = {
-        "realtime": rt,
-        "duration_s": last - t0,
-        "wakes": wakes,
-        "threshold_ms": args.threshold_ms,
-        "stalls": stalls,
-        "stalls_over_threshold": len(stalls),
-        "worst_ms": 1000.0 * worst,
-        "steal_s": None if steal0 is None or steal1 is None else steal1 - steal0,
-    }
-    Path(args.out).write_text(json.dumps(report) + "\n")
+    report = {**_merge(parts), "cpus": cpus, "realtime": parts[0]["realtime"],
+              "threshold_ms": args.threshold_ms,
+              "steal_s": None if steal0 is None or steal1 is None else steal1 - steal0}
+    report["stalls_over_threshold"] = len(report["stalls"])
+    out.write_text(json.dumps(report) + "\n")
     return 0
 
 
