@@ -14,8 +14,6 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from hil.clock import Clock
 from hil.errors import InputError
 
@@ -31,21 +29,51 @@ class Tick:
     skipped: int  # deadlines dropped just before this tick
 
 
+# Lateness is binned, not kept: an hour at 1 kHz would be 3.6 million samples (the
+# hour-long soak's memory grew 8 bytes a tick). Log bins from 0.1 us to 100 s, 100 per
+# decade: a percentile is within 2.3 % of its value; the maximum is exact.
+_LATE_MIN_S = 1e-7
+_BINS_PER_DECADE = 100
+_N_BINS = 9 * _BINS_PER_DECADE
+
+
 @dataclass
 class LatenessStats:
-    samples_s: list[float] = field(default_factory=list)
+    count: int = 0
+    max_s: float = 0.0
+    below: int = 0  # at most _LATE_MIN_S: counted as 0
+    bins: list[int] = field(default_factory=lambda: [0] * (_N_BINS + 1))
 
     def add(self, late_s: float) -> None:
-        self.samples_s.append(late_s)
+        self.count += 1
+        if late_s > self.max_s:
+            self.max_s = late_s
+        if late_s <= _LATE_MIN_S:
+            self.below += 1
+            return
+        i = int(math.log10(late_s / _LATE_MIN_S) * _BINS_PER_DECADE)
+        self.bins[min(i, _N_BINS)] += 1
+
+    def percentile_s(self, q: float) -> float:
+        """The q-th percentile (nearest rank), as the upper edge of its bin (capped at the max)."""
+        if self.count == 0:
+            return 0.0
+        rank = max(1, math.ceil(q / 100.0 * self.count))
+        if rank <= self.below:
+            return 0.0
+        seen = self.below
+        for i, n in enumerate(self.bins):
+            seen += n
+            if seen >= rank:
+                edge: float = _LATE_MIN_S * 10.0 ** ((i + 1) / _BINS_PER_DECADE)
+                return min(self.max_s, edge)
+        return self.max_s
 
     def summary_ms(self) -> dict[str, float]:
-        if not self.samples_s:
-            return {"late_p50_ms": 0.0, "late_p99_ms": 0.0, "late_max_ms": 0.0}
-        a = np.asarray(self.samples_s) * 1000.0
         return {
-            "late_p50_ms": float(np.percentile(a, 50)),
-            "late_p99_ms": float(np.percentile(a, 99)),
-            "late_max_ms": float(a.max()),
+            "late_p50_ms": 1000.0 * self.percentile_s(50),
+            "late_p99_ms": 1000.0 * self.percentile_s(99),
+            "late_max_ms": 1000.0 * self.max_s,
         }
 
 

@@ -88,11 +88,11 @@ class TrackingError:
 
     def add(self, t_s: float, cmd: Sequence[float], meas: Sequence[float] | None) -> None:
         self._history.append((t_s, cmd))
+        ref = self._at(t_s - self.latency_s)  # also drops what is older: bounded however long
         if meas is None:
             return
         raw = math.dist(cmd[:3], meas[:3]) * 1000.0
         self.max_raw_mm = max(self.max_raw_mm, raw)
-        ref = self._at(t_s - self.latency_s)
         if ref is None:
             return
         self.max_mm = max(self.max_mm, math.dist(ref[:3], meas[:3]) * 1000.0)

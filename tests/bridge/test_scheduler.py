@@ -1,11 +1,12 @@
 import math
 import time
 
+import numpy as np
 import pytest
 
 from hil.clock import SteppedClock, WallClock
 from hil.errors import InputError
-from hil.scheduler import Scheduler
+from hil.scheduler import LatenessStats, Scheduler
 
 
 def test_deadlines_exact_over_1e5_ticks() -> None:
@@ -93,7 +94,7 @@ def test_real_5s_at_50hz_records_lateness() -> None:
         time.sleep(0.002)  # a little work
     elapsed = time.perf_counter() - t0
     summary = s.summary()
-    assert len(s.lateness.samples_s) == n
+    assert s.lateness.count == n
     assert summary["late_max_ms"] >= summary["late_p99_ms"] >= summary["late_p50_ms"] >= 0
     assert elapsed >= (n - 1) * 0.02
     for k in range(n):
@@ -101,3 +102,24 @@ def test_real_5s_at_50hz_records_lateness() -> None:
     # No drift: lateness does not build up with the work, as after a sleep-after-work loop
     # (which would be 2 ms × k late by tick k: 250 ms on average here).
     assert summary["late_p50_ms"] < 10.0
+
+
+def test_lateness_percentiles_from_bins_match_exact_ones_within_a_bin() -> None:
+    rng = np.random.default_rng(3)
+    samples = np.concatenate([np.zeros(500), rng.lognormal(np.log(2e-4), 1.0, 20_000),
+                              [0.25]])  # zeros (lockstep), a spread of lateness, one stall
+    stats = LatenessStats()
+    for v in samples:
+        stats.add(float(v))
+    assert stats.count == samples.size and stats.max_s == 0.25
+    for q in (50, 90, 99, 99.9):
+        exact = float(np.percentile(samples, q, method="inverted_cdf"))
+        assert exact <= stats.percentile_s(q) <= exact * 10 ** (1 / 100) * (1 + 1e-12), q
+    assert stats.percentile_s(100) == 0.25
+    assert LatenessStats().summary_ms() == {"late_p50_ms": 0.0, "late_p99_ms": 0.0, "late_max_ms": 0.0}
+    zeros = LatenessStats()
+    for _ in range(10):
+        zeros.add(0.0)
+    assert zeros.summary_ms()["late_p99_ms"] == 0.0
+    # The memory does not grow with the run.
+    assert len(stats.bins) == len(LatenessStats().bins)
