@@ -80,6 +80,7 @@ def combine(name: str, segments: list[dict[str, Any]], stops: list[dict[str, Any
         "skipped": _sum(segments, "skipped"),
         "limit_violations": _sum(segments, "limit_violations"),
         "guard_refusals": _sum(segments, "guard_refusals"),
+        "late_p50_ms": _max(segments, "late_p50_ms"),
         "late_p99_ms": _max(segments, "late_p99_ms"),
         "late_max_ms": _max(segments, "late_max_ms"),
         "max_err_mm": _max(segments, "max_err_mm"),
