@@ -8,9 +8,9 @@ from pathlib import Path
 
 from hil.commands.common import config_and_platform
 from hil.errors import EXIT_FAULT, EXIT_OK, InputError
+from hil.reliability.faultbase import Result
 from hil.reliability.faults import (
     SCENARIOS,
-    Result,
     all_ok,
     fmt_limits,
     fmt_time,

@@ -12,7 +12,8 @@ from hil.cli import main
 from hil.config import Config
 from hil.errors import EXIT_OK
 from hil.geometry import Platform
-from hil.reliability.faults import SCENARIOS, Row, max_outside_m, run_scenario
+from hil.reliability.faultbase import Row, max_outside_m
+from hil.reliability.faults import SCENARIOS, run_scenario
 
 FAST = ["drive-silent", "tpdo-dropped", "tpdo-delayed", "emcy", "following-error", "drive-reboot",
         "stall-200ms"]
