@@ -48,9 +48,14 @@ class DelayingBus:
     def recv(self, timeout: float | None = None) -> can.Message | None:
         return self.inner.recv(timeout)
 
-    def shutdown(self) -> None:
+    def cancel(self) -> None:
+        """Drop what is still held back (the backend shuts the inner bus, not this one)."""
         for t in self._timers:
             t.cancel()
+            t.join()
+
+    def shutdown(self) -> None:
+        self.cancel()
         self.inner.shutdown()
 
 
@@ -104,8 +109,11 @@ def test_drive_that_answers_late_is_a_fault(
     b = _enabled(backend_factory, slow_config, drive_bus_wrap=wrap)
     box[0].delay_s = delay_s
     box[0].pick = lambda m: m.arbitration_id == od.COB_TPDO1 + 3
-    with pytest.raises(DriveFault) as err:
-        hold(b, START, 3)
+    try:
+        with pytest.raises(DriveFault) as err:
+            hold(b, START, 3)
+    finally:
+        box[0].cancel()
     assert (err.value.node, err.value.code) == (3, 0x8250)
     assert words in err.value.meaning and "node(s) 3" in err.value.meaning
     assert box[0].delayed == 1
