@@ -25,7 +25,6 @@ import csv
 import json
 import math
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -38,6 +37,7 @@ from hil import realtime
 from hil.config import Config
 from hil.geometry import Platform
 from hil.reliability import netns
+from hil.reliability.faultbase import free_udp_port
 from hil.reliability.wire import WireCheck, compare
 
 CLI = [sys.executable, "-m", "hil.cli"]
@@ -59,12 +59,6 @@ class Part:
     seconds: float | None = None  # a wall-clock part's length
     # The same wall-clock part again for the seconds left, as segment k (after a host stall).
     remake: Callable[[float, int], Part] | None = None
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def rss_kb(pid: int) -> tuple[int, int] | None:
@@ -320,7 +314,7 @@ def plan_parts(
             master = ["run", "spiral", "--repeat", str(max(1, math.ceil(seconds / spiral_s))),
                       "--clock", "wall"]
         else:
-            port = _free_udp_port()
+            port = free_udp_port()
             master = ["follow", f"udpin:127.0.0.1:{port}", "--duration", f"{seconds:g}"]
             sender = [sys.executable, "-m", "hil.mavlink.sender", "--connection",
                       f"udpout:127.0.0.1:{port}", "--duration", f"{seconds + 60:g}"]
