@@ -27,7 +27,7 @@ from hil.reliability.faultbase import (
     read_telemetry,
     record_limits,
 )
-from hil.reliability.injectors import DriveBusTap, FailingBus, NullBus
+from hil.reliability.injectors import DriveBusTap, FailingBus, NullBus, first
 
 
 @dataclass
@@ -150,17 +150,10 @@ def sc_drive_silent(config: Config, platform: Platform, out: Path) -> Result:
 def sc_tpdo_dropped(config: Config, platform: Platform, out: Path) -> Result:
     res = Result("tpdo-dropped", "one TPDO1 of node 3 lost at t = 3 s",
                  "quick stop all, node 3 0x8250, exit 1")
-    left = [1]
-
-    def drop_one(m: can.Message) -> bool:
-        if m.arbitration_id == 0x183 and left[0] > 0:
-            left[0] -= 1
-            return True
-        return False
 
     def arm(ls: Lockstep) -> None:
         assert ls.tap is not None
-        ls.tap.drop = drop_one
+        ls.tap.drop = first(1, lambda m: m.arbitration_id == 0x183)
     ls = Lockstep(config, platform, out, arm=arm).run()
     res.detail.append(f"frames dropped: {ls.tap.dropped if ls.tap else 0}")
     r = _can_fault_result(res, ls, 3, (0x8250,))

@@ -23,6 +23,19 @@ def _never(_msg: can.Message) -> bool:
     return False
 
 
+def first(count: int, pred: Predicate) -> Predicate:
+    """``pred``, but only for the first ``count`` frames it holds for: "lose one TPDO"."""
+    left = [count]
+
+    def once(msg: can.Message) -> bool:
+        if left[0] > 0 and pred(msg):
+            left[0] -= 1
+            return True
+        return False
+
+    return once
+
+
 class DriveBusTap:
     """Around the drives' bus: ``drop(msg)`` loses a frame, ``late(msg)`` sends it
     ``delay_s`` later from a timer thread (wall clock only: in lockstep nothing waits).

@@ -1,5 +1,5 @@
 """Shared pieces of the CAN master's tests: unique virtual channels, a backend on them,
-a bus wrapper that loses frames on purpose, and a reader of CAN logs."""
+and a reader of CAN logs (frames are lost on purpose with hil.reliability.injectors)."""
 
 from __future__ import annotations
 
@@ -20,27 +20,6 @@ from hil.geometry import Platform
 @pytest.fixture
 def channel() -> str:
     return f"can-test-{uuid.uuid4().hex[:12]}"
-
-
-class LossyBus:
-    """Around the drives' bus: frames the drives send are lost while ``drop(msg)`` says so."""
-
-    def __init__(self, inner: can.BusABC) -> None:
-        self.inner = inner
-        self.drop: Callable[[can.Message], bool] = lambda msg: False
-        self.dropped = 0
-
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        if self.drop(msg):
-            self.dropped += 1
-            return
-        self.inner.send(msg, timeout)
-
-    def recv(self, timeout: float | None = None) -> can.Message | None:
-        return self.inner.recv(timeout)
-
-    def shutdown(self) -> None:
-        self.inner.shutdown()
 
 
 @pytest.fixture

@@ -16,7 +16,7 @@ from hil.canmaster.backend import CanBackend
 from hil.cli import main
 from hil.config import Config
 from hil.errors import EXIT_USAGE, BackendError, InputError
-from tests.can.conftest import LossyBus
+from hil.reliability.injectors import DriveBusTap
 
 START = (0.030, 0.031, 0.032, 0.033, 0.034, 0.035)
 
@@ -82,7 +82,7 @@ def test_fault_at_enable_is_reset(backend_factory: Callable[..., CanBackend]) ->
 
 def test_missing_node_fails_bringup(config: Config, backend_factory: Callable[..., CanBackend]) -> None:
     def wrap(bus: can.BusABC) -> Any:
-        lossy = LossyBus(bus)
+        lossy = DriveBusTap(bus)
         lossy.drop = lambda m: (m.arbitration_id & 0x7F) == 6
         return lossy
 

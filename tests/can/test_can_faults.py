@@ -19,18 +19,19 @@ from hil.config import Config
 from hil.errors import EXIT_FAULT, DriveFault
 from hil.geometry import Platform
 from hil.motion import PlannedMotion, plan_run
+from hil.reliability.injectors import DriveBusTap, first
 from hil.runloop import Runner
-from tests.can.conftest import LossyBus, hold, ramp
+from tests.can.conftest import hold, ramp
 from trajectories import library
 
 START = (0.05,) * 6
 
 
-def _lossy() -> tuple[list[LossyBus], Callable[[can.BusABC], Any]]:
-    box: list[LossyBus] = []
+def _lossy() -> tuple[list[DriveBusTap], Callable[[can.BusABC], Any]]:
+    box: list[DriveBusTap] = []
 
     def wrap(bus: can.BusABC) -> Any:
-        box.append(LossyBus(bus))
+        box.append(DriveBusTap(bus))
         return box[0]
 
     return box, wrap
@@ -69,15 +70,7 @@ def test_drive_that_stops_answering(backend_factory: Callable[..., CanBackend]) 
 def test_dropped_tpdo(backend_factory: Callable[..., CanBackend]) -> None:
     box, wrap = _lossy()
     b = _enabled(backend_factory, drive_bus_wrap=wrap)
-    left = [1]
-
-    def drop_one(m: can.Message) -> bool:
-        if m.arbitration_id == 0x183 and left[0] > 0:
-            left[0] -= 1
-            return True
-        return False
-
-    box[0].drop = drop_one
+    box[0].drop = first(1, lambda m: m.arbitration_id == 0x183)
     with pytest.raises(DriveFault) as err:
         hold(b, START, 1)
     assert (err.value.node, err.value.code) == (3, 0x8250)

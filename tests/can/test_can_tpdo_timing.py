@@ -7,7 +7,6 @@ answered in time, and a drive that answered late is still caught.
 from __future__ import annotations
 
 import dataclasses
-import threading
 import time
 from collections.abc import Callable
 from typing import Any
@@ -19,44 +18,11 @@ from hil.canmaster import objects as od
 from hil.canmaster.backend import CanBackend
 from hil.config import Config
 from hil.errors import DriveFault
+from hil.reliability.injectors import DriveBusTap, first
 from tests.can.conftest import hold
 
 START = (0.05,) * 6
 RATE_HZ = 10.0  # period 100 ms; the TPDOs are due within 50 ms, the grace runs to 100 ms
-
-
-class DelayingBus:
-    """Around the drives' bus: the next frame ``pick`` chooses is sent ``delay_s`` late."""
-
-    def __init__(self, inner: can.BusABC) -> None:
-        self.inner = inner
-        self.pick: Callable[[can.Message], bool] = lambda msg: False
-        self.delay_s = 0.0
-        self.delayed = 0
-        self._timers: list[threading.Timer] = []
-
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        if self.pick(msg):
-            self.pick = lambda m: False
-            self.delayed += 1
-            timer = threading.Timer(self.delay_s, self.inner.send, (msg,))
-            self._timers.append(timer)
-            timer.start()
-            return
-        self.inner.send(msg, timeout)
-
-    def recv(self, timeout: float | None = None) -> can.Message | None:
-        return self.inner.recv(timeout)
-
-    def cancel(self) -> None:
-        """Drop what is still held back (the backend shuts the inner bus, not this one)."""
-        for t in self._timers:
-            t.cancel()
-            t.join()
-
-    def shutdown(self) -> None:
-        self.cancel()
-        self.inner.shutdown()
 
 
 @pytest.fixture
@@ -100,20 +66,17 @@ def test_master_behind_but_tpdos_on_time_is_no_fault(
 def test_drive_that_answers_late_is_a_fault(
         backend_factory: Callable[..., CanBackend], slow_config: Config,
         delay_s: float, words: str) -> None:
-    box: list[DelayingBus] = []
+    box: list[DriveBusTap] = []
 
     def wrap(bus: can.BusABC) -> Any:
-        box.append(DelayingBus(bus))
+        box.append(DriveBusTap(bus))
         return box[0]
 
     b = _enabled(backend_factory, slow_config, drive_bus_wrap=wrap)
     box[0].delay_s = delay_s
-    box[0].pick = lambda m: m.arbitration_id == od.COB_TPDO1 + 3
-    try:
-        with pytest.raises(DriveFault) as err:
-            hold(b, START, 3)
-    finally:
-        box[0].cancel()
+    box[0].late = first(1, lambda m: m.arbitration_id == od.COB_TPDO1 + 3)
+    with pytest.raises(DriveFault) as err:
+        hold(b, START, 3)
     assert (err.value.node, err.value.code) == (3, 0x8250)
     assert words in err.value.meaning and "node(s) 3" in err.value.meaning
     assert box[0].delayed == 1
