@@ -101,25 +101,23 @@ class State402(Enum):
     UNKNOWN = "UNKNOWN"
 
 
+# (mask, value, state) in CiA 402's order: the first that matches names the state.
+_STATUS_PATTERNS = (
+    (0x4F, 0x00, State402.NOT_READY_TO_SWITCH_ON),
+    (0x4F, 0x40, State402.SWITCH_ON_DISABLED),
+    (0x6F, 0x21, State402.READY_TO_SWITCH_ON),
+    (0x6F, 0x23, State402.SWITCHED_ON),
+    (0x6F, 0x27, State402.OPERATION_ENABLED),
+    (0x6F, 0x07, State402.QUICK_STOP_ACTIVE),
+    (0x4F, 0x0F, State402.FAULT_REACTION_ACTIVE),
+    (0x4F, 0x08, State402.FAULT),
+)
+
+
 def decode_statusword(sw: int) -> State402:
     """The 402 state a statusword shows."""
-    if sw & 0x4F == 0x00:
-        return State402.NOT_READY_TO_SWITCH_ON
-    if sw & 0x4F == 0x40:
-        return State402.SWITCH_ON_DISABLED
-    if sw & 0x6F == 0x21:
-        return State402.READY_TO_SWITCH_ON
-    if sw & 0x6F == 0x23:
-        return State402.SWITCHED_ON
-    if sw & 0x6F == 0x27:
-        return State402.OPERATION_ENABLED
-    if sw & 0x6F == 0x07:
-        return State402.QUICK_STOP_ACTIVE
-    if sw & 0x4F == 0x0F:
-        return State402.FAULT_REACTION_ACTIVE
-    if sw & 0x4F == 0x08:
-        return State402.FAULT
-    return State402.UNKNOWN
+    return next((state for mask, value, state in _STATUS_PATTERNS if sw & mask == value),
+                State402.UNKNOWN)
 
 
 def is_fault(sw: int) -> bool:
