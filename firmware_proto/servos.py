@@ -51,7 +51,7 @@ def run_servos(bus: can.BusABC, nodes: Sequence[int], duration_s: float | None =
     group = DriveGroup(bus, nodes, plant=plant, servo=servo)
     end = None if duration_s is None else time.monotonic() + duration_s
     # Full garbage collections would walk every object with the interpreter lock held
-    # (tens of ms with pybullet and numpy loaded): the drives' thread past a TPDO deadline.
+    # (5-9 ms with pybullet and numpy loaded: bench --only gc): the drives' thread held back.
     with frozen_heap() as pauses:
         group.start(tick_s=tick_s)
         try:

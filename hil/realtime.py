@@ -86,10 +86,11 @@ class GcPauses:
 def frozen_heap() -> Iterator[GcPauses]:
     """While a loop runs, full collections walk only what it allocated since it began.
 
-    A full (generation 2) collection walks every tracked object: with numpy,
-    canopen, ruckig and pybullet loaded that took 10 to 47 ms here, with the
-    interpreter lock held, once every few minutes of churn: a late TPDO from
-    drives in Python, a late tick in the master. ``gc.freeze`` moves what exists
+    A full (generation 2) collection walks every tracked object with the
+    interpreter lock held: with numpy, canopen, ruckig and the twin loaded, 5 to
+    9 ms on this machine idle (``stewart-hil bench --only gc``), more when it is
+    busy; long enough for a late TPDO from drives in Python or a late tick in the
+    master. ``gc.freeze`` moves what exists
     now out of the collector's sight; call it again once set-up is done to add
     what set-up made. Undone at the end, so a long-lived caller (a test process)
     collects it all again.

@@ -13,4 +13,5 @@ SECTIONS: dict[str, str] = {
     "scheduler": "hil.bench.scheduler",
     "sim": "sim.bench",
     "can": "hil.canmaster.bench",
+    "gc": "hil.bench.gc",
 }
