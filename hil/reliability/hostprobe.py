@@ -40,11 +40,6 @@ def steal_s() -> float | None:
     return int(fields[8]) / 100.0  # USER_HZ is 100 on Linux
 
 
-def stalls_near(report: dict[str, Any], t_monotonic: float, window_s: float = 1.0) -> list[list[float]]:
-    """The stalls of a probe report that began within ``window_s`` of ``t_monotonic``."""
-    return [s for s in report.get("stalls", []) if abs(s[0] - t_monotonic) <= window_s]
-
-
 def _probe(threshold_s: float, stop: list[bool]) -> dict[str, Any]:
     stalls: list[list[float]] = []
     worst = 0.0

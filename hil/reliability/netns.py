@@ -106,7 +106,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 5
     sys.stdout.flush()
     os.execvp(master[0], master)
-    return 5  # pragma: no cover - execvp does not return
 
 
 if __name__ == "__main__":
