@@ -97,8 +97,12 @@ def test_real_5s_at_50hz_records_lateness() -> None:
     assert s.lateness.count == n
     assert summary["late_max_ms"] >= summary["late_p99_ms"] >= summary["late_p50_ms"] >= 0
     assert elapsed >= (n - 1) * 0.02
+    # Deadlines are start + k*period, not a sum of periods: the only error is one rounding
+    # at the clock's magnitude (perf_counter counts from boot, so an ulp there can be 1e-12 s),
+    # where a running sum would pile up k of them.
+    ulp = math.ulp(s.deadline(n))
     for k in range(n):
-        assert s.deadline(k) - s.deadline(0) == pytest.approx(k * 0.02, abs=1e-12)
+        assert s.deadline(k) - s.deadline(0) == pytest.approx(k * 0.02, abs=2 * ulp)
     # No drift: lateness does not build up with the work, as after a sleep-after-work loop
     # (which would be 2 ms × k late by tick k: 250 ms on average here).
     assert summary["late_p50_ms"] < 10.0
