@@ -3,7 +3,7 @@
 connect: open the bus (any python-can interface, by configuration alone), start
 the in-process virtual drives if asked, bring every drive up by SDO (see
 :mod:`hil.canmaster.bringup`). enable: walk the 402 state machine to
-OPERATION ENABLED with the targets at the actual positions, then hold there for
+OPERATION ENABLED (:mod:`hil.canmaster.power`) with the targets at the actual positions, then hold there for
 ``ramp_in_s`` before following the command. write: one cycle (six RPDOs, then
 SYNC, then six TPDOs). A fault of any kind quick-stops all six drives before
 :class:`DriveFault` is raised. disable: disable voltage, heartbeat consumers
@@ -32,7 +32,7 @@ import can
 import canopen
 
 from hil.backends.base import Backend, BackendOptions, Feedback, Setpoint
-from hil.canmaster import bringup, busload, frames
+from hil.canmaster import bringup, busload, frames, power
 from hil.canmaster import objects as od
 from hil.canmaster.bus import MasterNetwork, TrafficLog, check_log_path, open_bus, resolve_settings
 from hil.canmaster.cycle import CODE_COMMUNICATION, Cycle, CycleFault
@@ -44,8 +44,6 @@ log = logging.getLogger(__name__)
 
 COUNTS_PER_M = 1_000_000  # the drives' position unit: 1 count = 1 um of stroke
 _TRUE = ("1", "true", "yes", "on")
-_ENABLE_CYCLES = 40
-_DISABLE_CYCLES = 10
 _SWITCH_INTERVAL_S = 0.0002
 _DRIVE_TICK_S = 0.001  # the in-process drives' time step (their thread's tick)
 
@@ -296,64 +294,31 @@ class CanBackend(Backend):
             raise BackendError(f"can: not connected (state {self._state})")
         return self.cycle
 
-    def _pace(self, deadline: float) -> float:
-        """Wall clock: wait for the next tick of the bring-up's own cycles."""
-        if not self.lockstep:
-            left = deadline - time.perf_counter()
-            if left > 0:
-                time.sleep(left)
-        return deadline + self.period_s
+    def _pacer(self) -> power.Pace:
+        """Wall clock: each call waits for the next of the bring-up's own cycles, one
+        period after the last (lockstep: the cycle itself steps time)."""
+        deadline = time.perf_counter()
+
+        def pace() -> None:
+            nonlocal deadline
+            deadline += self.period_s
+            if not self.lockstep:
+                left = deadline - time.perf_counter()
+                if left > 0:
+                    time.sleep(left)
+        return pace
 
     def enable(self) -> Feedback:
         cycle = self._need_cycle()
         if self._state != "connected":
             raise BackendError(f"can: enable in state {self._state}")
-        targets = [self._enable_counts[n] for n in self.ids]
-        cws = [od.CW_SHUTDOWN] * len(self.ids)
-        resets = dict.fromkeys(self.ids, 0)
-        deadline = time.perf_counter()
+        pace = self._pacer()
+        self._state = "enabling"  # from here a failure leaves some drives enabled: disable walks them down
         try:
-            for _ in range(_ENABLE_CYCLES):
-                got = cycle.exchange(cws, targets, check="enable")
-                states = {n: od.decode_statusword(got[n].statusword) for n in self.ids}
-                if all(s is od.State402.OPERATION_ENABLED for s in states.values()):
-                    break
-                for i, n in enumerate(self.ids):
-                    s = states[n]
-                    targets[i] = got[n].position_counts  # target = actual until enabled
-                    if s is od.State402.FAULT:
-                        if cws[i] == od.CW_FAULT_RESET:  # the reset acts on a rising edge only
-                            cws[i] = od.CW_DISABLE_VOLTAGE
-                            continue
-                        resets[n] += 1
-                        if resets[n] == 1:
-                            emcy = cycle.last_emcy.get(n)
-                            self._events.append(
-                                f"node {n} in FAULT at enable"
-                                + (f" (0x{emcy.code:04X} {od.error_meaning(emcy.code, emcy.manufacturer)})"
-                                   if emcy else "") + ": fault reset")
-                        if resets[n] > 3:
-                            emcy = cycle.last_emcy.get(n)
-                            why = (f"0x{emcy.code:04X} {od.error_meaning(emcy.code, emcy.manufacturer)}"
-                                   if emcy else f"statusword 0x{got[n].statusword:04X}")
-                            raise BackendError(f"can: node {n} stays in FAULT after fault reset: {why}")
-                    cws[i] = od.TOWARDS_ENABLED.get(s, od.CW_SHUTDOWN)
-                deadline = self._pace(deadline + self.period_s)
-            else:
-                bad = ", ".join(f"node {n}: {od.decode_statusword(cycle.last[n].statusword).value}"
-                                for n in self.ids
-                                if od.decode_statusword(cycle.last[n].statusword)
-                                is not od.State402.OPERATION_ENABLED)
-                raise BackendError(f"can: not OPERATION ENABLED after {_ENABLE_CYCLES} cycles: {bad}")
-            held = [cycle.last[n].position_counts for n in self.ids]
+            power.walk_to_enabled(cycle, self.ids, [self._enable_counts[n] for n in self.ids],
+                                  pace, self._events)
             cycle.watch_emcy = True
-            for _ in range(max(1, math.ceil(self.cfg.ramp_in_s / self.period_s))):
-                deadline = self._pace(deadline + self.period_s)
-                got = cycle.exchange([od.CW_ENABLE_OPERATION] * len(self.ids), held)
-            lost = [n for n in self.ids if not got[n].statusword & od.SW_TARGET_FOLLOWED]
-            if lost:
-                raise BackendError("can: after enable, not following the command (statusword bit 12): "
-                                   + ", ".join(f"node {n} 0x{got[n].statusword:04X}" for n in lost))
+            held = power.hold_enabled(cycle, self.ids, math.ceil(self.cfg.ramp_in_s / self.period_s), pace)
         except CycleFault as fault:
             self._quick_stop(fault)
             raise BackendError(f"can: during enable: node {fault.node}: fault 0x{fault.code:04X} "
@@ -435,19 +400,13 @@ class CanBackend(Backend):
     # -- shutdown --------------------------------------------------------------------------------
     def disable(self) -> None:
         cycle = self.cycle
-        if cycle is None or self._state not in ("enabled", "faulted", "connected"):
+        if cycle is None or self._state not in ("enabling", "enabled", "faulted", "connected"):
             return
         try:
-            if self._state in ("enabled", "faulted"):
+            if self._state in ("enabling", "enabled", "faulted"):
                 targets = [cycle.last[n].position_counts if n in cycle.last else self._sent.get(n, 0)
                            for n in self.ids]
-                deadline = time.perf_counter()
-                for _ in range(_DISABLE_CYCLES):
-                    got = cycle.exchange([od.CW_DISABLE_VOLTAGE] * len(self.ids), targets, check="shutdown")
-                    if all(n in got and od.decode_statusword(got[n].statusword)
-                           in (od.State402.SWITCH_ON_DISABLED, od.State402.FAULT) for n in self.ids):
-                        break
-                    deadline = self._pace(deadline + self.period_s)
+                power.walk_to_disabled(cycle, self.ids, targets, self._pacer())
             assert self.network is not None
             if self.lockstep:
                 self.network.after_send = self._answer_now

@@ -11,6 +11,7 @@ import can
 import pytest
 
 from firmware_proto import Frame, LeadScrewPlant, Nmt, State402
+from hil.backends.base import Setpoint
 from hil.canmaster import frames
 from hil.canmaster.backend import CanBackend
 from hil.cli import main
@@ -134,3 +135,44 @@ def test_plant_left_unmoved_when_unpowered(backend_factory: Callable[..., CanBac
     assert plant.positions_m() == pytest.approx(list(START), abs=1e-6)
     for d in b.group.drives.values():
         assert d.state is State402.SWITCH_ON_DISABLED and d.core.pulse_ns == 0
+
+
+class _ShowsStatusword:
+    """Around the drives' bus: node 3's TPDOs carry a fixed statusword, as from a drive
+    that cannot (or will not say it does) leave a state, whatever it is told."""
+
+    def __init__(self, inner: can.BusABC, word: int) -> None:
+        self.inner, self.word = inner, word
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if msg.arbitration_id == 0x183:
+            data = bytearray(msg.data)
+            data[0:2] = self.word.to_bytes(2, "little")
+            msg = can.Message(arbitration_id=msg.arbitration_id, data=bytes(data), is_extended_id=False)
+        self.inner.send(msg, timeout)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
+
+
+@pytest.mark.parametrize(("word", "message"), [
+    (0x0008, "can: node 3 stays in FAULT after fault reset: statusword 0x0008"),
+    (0x0040, "can: not OPERATION ENABLED after 40 cycles: node 3: SWITCH ON DISABLED"),
+    (0x0027, "can: after enable, not following the command (statusword bit 12): node 3 0x0027"),
+])
+def test_enable_refuses_a_drive_that_does_not_get_there(
+        backend_factory: Callable[..., CanBackend], word: int, message: str) -> None:
+    b = backend_factory(start_stroke_m=START,
+                        drive_bus_wrap=lambda bus: _ShowsStatusword(bus, word))
+    b.connect()
+    with pytest.raises(BackendError) as err:
+        b.enable()
+    assert str(err.value) == message
+    with pytest.raises(BackendError, match="write in state enabling"):
+        b.write(Setpoint(0.0, (0.1,) * 6, (0.0,) * 6, (1500.0,) * 6))
+    # Nothing moved: every target stayed at the actual position; and the drives that did
+    # get enabled are switched off again, not left holding.
+    assert b.plant.positions_m() == pytest.approx(list(START), abs=1e-6)
+    assert any(d.state is State402.OPERATION_ENABLED for d in b.group.drives.values())
+    b.disable()
+    assert all(d.state is State402.SWITCH_ON_DISABLED for d in b.group.drives.values())
