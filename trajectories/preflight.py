@@ -58,6 +58,11 @@ class PreflightViolation:
             f"over by {_fmt(self.overshoot, self.unit)})"
         )
 
+    def describe_short(self) -> str:
+        who = f"leg {self.leg}" if self.leg is not None else "platform"
+        return (f"{who} {self.quantity} {_fmt(self.value, self.unit)} at t = {self.time_s:.3f} s "
+                f"(over by {_fmt(self.overshoot, self.unit)})")
+
 
 @dataclass(frozen=True)
 class PreflightReport:
@@ -68,6 +73,9 @@ class PreflightReport:
     first: PreflightViolation | None
     margins: dict[str, float]  # smallest margin over the trajectory, per quantity (SI, deg)
     peak_leg_speed_m_s: float
+    # Per quantity past its limit anywhere, the tick and leg furthest past it: the first
+    # tick over says where it starts, this says how much has to change for it to fit.
+    worst: tuple[PreflightViolation, ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -75,7 +83,8 @@ class PreflightReport:
 
     def describe(self) -> str:
         if self.first is not None:
-            return f"{self.name}: refused: {self.first.describe()}"
+            worst = "; ".join(w.describe_short() for w in self.worst)
+            return f"{self.name}: refused: {self.first.describe()}" + (f"; worst: {worst}" if worst else "")
         margins = ", ".join(f"{k} {_fmt(v, _UNITS[k])}" for k, v in self.margins.items())
         return (
             f"{self.name}: ok, {self.samples} ticks over {self.duration_s:.3f} s at "
@@ -120,8 +129,31 @@ def check(
                                    _label(trajectory, t))
             )
     earliest = min(candidates, key=lambda c: c.time_s) if candidates else None
+    worst: list[PreflightViolation] = []
+    if earliest is not None:
+        values = {"stroke_min": report.stroke_m, "stroke_max": report.stroke_m,
+                  "base_cone": report.base_cone_deg, "platform_cone": report.platform_cone_deg,
+                  "condition": report.condition}
+        for qty, m in report.margins.items():
+            worst += _worst_of(trajectory, times, qty, m, values[qty], report.limits[qty], _UNITS[qty])
+        if max_leg_speed_m_s is not None:
+            worst += _worst_of(trajectory, times, "leg_speed", max_leg_speed_m_s - leg_speed, leg_speed,
+                               max_leg_speed_m_s, "m/s")
     return PreflightReport(trajectory.name, trajectory.duration_s, rate_hz, len(times), earliest,
-                           margins, peak)
+                           margins, peak, tuple(worst))
+
+
+def _worst_of(trajectory: PoseTrajectory, times: Array, quantity: str, margin: Array, value: Array,
+              limit: float, unit: str) -> list[PreflightViolation]:
+    """The tick (and leg) with the most negative margin, if any is negative."""
+    at = np.unravel_index(int(np.argmin(margin)), margin.shape)
+    if margin[at] >= 0:
+        return []
+    row = int(at[0])
+    leg = int(at[1]) + 1 if margin.ndim == 2 else None
+    t = float(times[row])
+    return [PreflightViolation(t, leg, quantity, float(value[at]), limit, float(-margin[at]), unit,
+                               _label(trajectory, t))]
 
 
 def _label(trajectory: PoseTrajectory, t: float) -> str | None:

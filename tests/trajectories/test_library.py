@@ -44,6 +44,20 @@ def test_test1_literal_is_refused_naming_leg_overshoot_and_time(
     assert "leg 3" in line and "stroke_max" in line and f"t = {first.time_s:.3f} s" in line
     with pytest.raises(WorkspaceError, match="leg 3 stroke_max"):
         require_ok(traj, platform, RATE)
+    # How far it is from fitting: per limit, the tick furthest past it, all in the one line.
+    # Literally, the roll move's end needs ~198 mm of stroke on leg 3 (190 available).
+    speed = config.actuator.max_speed_m_s
+    report = check(traj, platform, RATE, max_leg_speed_m_s=speed)
+    worst = {w.quantity: w for w in report.worst}
+    assert set(worst) == {"stroke_max", "platform_cone", "leg_speed"}
+    w = worst["stroke_max"]
+    assert w.leg == 3 and w.time_s == pytest.approx(roll.end_s) and 0.197 < w.value < 0.200
+    assert w.overshoot == pytest.approx(w.value - platform.stroke_m) and w.overshoot > first.overshoot
+    assert worst["platform_cone"].value > config.geometry.platform_cone_deg
+    assert worst["leg_speed"].value == pytest.approx(report.peak_leg_speed_m_s)
+    for w in report.worst:
+        assert w.describe_short() in report.describe()
+    assert "\n" not in report.describe()
 
 
 def check_prefix(traj, platform, t_end):  # type: ignore[no-untyped-def]
