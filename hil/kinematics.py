@@ -236,7 +236,7 @@ def forward_kinematics_result(
     lift = np.array([0.0, 0.0, platform.home_height_m])
     jac = np.empty((6, 6))
     residual = math.inf
-    it = 0
+    steps = 0  # Newton steps taken
     for it in range(max_iterations + 1):
         rot = _rotation_stack(q[3:], platform.euler)
         rp = rot @ pt  # (4, 3, 6): R·P_i and its derivatives
@@ -257,22 +257,30 @@ def forward_kinematics_result(
         except np.linalg.LinAlgError:
             break
         q = q - step
+        steps = it + 1
         if done:
             # One more Newton step from inside the tolerance costs no extra evaluation
             # and, converging quadratically, takes the pose error from ~1e-9 to ~1e-16.
             return FkResult(q, True, it + 1, residual)
         if not np.isfinite(q).all() or np.abs(q[3:]).max() > 4 * math.pi:
             break
-    return FkResult(q, False, it, residual)
+    return FkResult(q, False, steps, residual)
 
 
 def forward_kinematics(platform: Platform, lengths: object, guess: object | None = None) -> Array:
     """The pose for six leg lengths; raises ConvergenceError rather than return a non-pose."""
     res = forward_kinematics_result(platform, lengths, guess)
     if not res.converged:
+        legs = as_legs(lengths)
+        lo, hi = platform.home_leg_m, platform.home_leg_m + platform.stroke_m
+        outside = [f"leg {i + 1} = {v:.4f} m" for i, v in enumerate(legs)
+                   if not lo[i] - FK_TOLERANCE_M <= v <= hi[i] + FK_TOLERANCE_M]
+        hint = (f"; {', '.join(outside)} outside the actuators' {lo.min():.4f}–{hi.max():.4f} m"
+                if outside else "")
         raise ConvergenceError(
-            f"forward kinematics did not converge in {res.iterations} iterations "
+            f"forward kinematics did not converge after {res.iterations} Newton "
+            f"step{'' if res.iterations == 1 else 's'} "
             f"(leg residual {res.residual_m:.3g} m > {FK_TOLERANCE_M:g} m): "
-            "these lengths do not close the platform"
+            f"these lengths do not close the platform{hint}"
         )
     return res.pose

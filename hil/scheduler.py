@@ -77,6 +77,13 @@ class LatenessStats:
         }
 
 
+def check_rate(rate_hz: float) -> float:
+    """The tick rate, or InputError saying what is allowed."""
+    if not (math.isfinite(rate_hz) and 1.0 <= rate_hz <= MAX_RATE_HZ):
+        raise InputError(f"rate {rate_hz!r} Hz: must be in [1, {MAX_RATE_HZ:g}] Hz")
+    return rate_hz
+
+
 class Scheduler:
     def __init__(
         self,
@@ -87,8 +94,7 @@ class Scheduler:
         warn_interval_s: float = 1.0,
         warn: Callable[[str], None] | None = None,
     ) -> None:
-        if not (math.isfinite(rate_hz) and 1.0 <= rate_hz <= MAX_RATE_HZ):
-            raise InputError(f"rate {rate_hz!r} Hz: must be in [1, {MAX_RATE_HZ:g}] Hz")
+        check_rate(rate_hz)
         self.clock = clock
         self.rate_hz = rate_hz
         self.period_s = 1.0 / rate_hz

@@ -8,8 +8,8 @@ leg rates they give instead.
 from __future__ import annotations
 
 import argparse
-import math
 
+from hil.commands.runcommon import tick_rate
 from hil.config import load_config
 from hil.errors import InputError, WorkspaceError
 from hil.geometry import Platform
@@ -67,9 +67,7 @@ def _limits_table(config: object, platform: Platform, rate_hz: float) -> list[st
 def run(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     platform = Platform.from_config(config)
-    rate = config.scheduler.rate_hz if args.rate is None else args.rate
-    if not math.isfinite(rate) or rate <= 0:
-        raise InputError(f"--rate {rate!r}: must be a number of Hz > 0")
+    rate = tick_rate(args, config)
     if args.limits:
         print("\n".join(_limits_table(config, platform, rate)))
         if args.trajectory is None:

@@ -18,7 +18,7 @@ from typing import Any
 
 from hil.commands.common import config_and_platform
 from hil.commands.run import run_trajectory
-from hil.commands.runcommon import add_backend_arguments
+from hil.commands.runcommon import add_backend_arguments, tick_rate
 from hil.errors import EXIT_OK, WorkspaceError
 from hil.plots import plot_run
 from trajectories import library, preflight
@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     args.snapshot = True
     print(f"demo: backend {args.backend}{' + twin' if getattr(args, 'twin', False) else ''}, "
           f"{args.clock} clock, output in {out}/")
-    rate = args.rate or config.scheduler.rate_hz
+    rate = tick_rate(args, config)
     try:
         preflight.require_ok(library.build("test1", config, platform, rate_hz=rate), platform, rate,
                              max_leg_speed_m_s=config.actuator.max_speed_m_s)

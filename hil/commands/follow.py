@@ -14,7 +14,7 @@ from hil import realtime
 from hil.backends import create_backend
 from hil.clock import make_clock
 from hil.commands.common import config_and_platform
-from hil.commands.runcommon import Progress, add_backend_arguments, backend_options, format_summary
+from hil.commands.runcommon import Progress, add_backend_arguments, backend_options, format_summary, tick_rate
 from hil.errors import InputError
 from hil.mavlink.cue import MotionCue
 from hil.mavlink.feed import MavlinkFeed, parse_connection, parse_source
@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     parse_connection(connection)
     source = parse_source(args.source) if args.source else None
     key = load_signing_key(args.signing_key) if args.signing_key else None
-    rate = args.rate or config.scheduler.rate_hz
+    rate = tick_rate(args, config)
     out_dir = Path(args.out) if args.out else None
     clock = make_clock(args.clock)
     rt = realtime.enter(args.rt_priority)  # before the feed and the backend start threads

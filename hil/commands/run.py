@@ -11,7 +11,7 @@ from hil import realtime
 from hil.backends import create_backend
 from hil.clock import make_clock
 from hil.commands.common import config_and_platform
-from hil.commands.runcommon import Progress, add_backend_arguments, backend_options, format_summary
+from hil.commands.runcommon import Progress, add_backend_arguments, backend_options, format_summary, tick_rate
 from hil.config import Config
 from hil.errors import InputError
 from hil.geometry import Platform
@@ -38,7 +38,7 @@ def run_trajectory(
     *,
     label: str | None = None,
 ) -> RunResult:
-    rate = args.rate or config.scheduler.rate_hz
+    rate = tick_rate(args, config)
     if getattr(args, "repeat", 1) < 1:
         raise InputError(f"--repeat {args.repeat}: must be >= 1")
     traj = library.build(name, config, platform, dof=args.dof, rate_hz=rate)

@@ -8,6 +8,8 @@ import time
 from typing import Any
 
 from hil.backends import REGISTRY
+from hil.config import Config
+from hil.scheduler import check_rate
 
 SUMMARY_ROWS: tuple[tuple[str, str, str], ...] = (
     ("ticks", "ticks", "{:d}"),
@@ -23,6 +25,11 @@ SUMMARY_ROWS: tuple[tuple[str, str, str], ...] = (
     ("peak_leg_force_n", "peak leg force", "{:.1f} N"),
     ("peak_leg_force_model_n", "peak force (model)", "{:.1f} N"),
 )
+
+
+def tick_rate(args: argparse.Namespace, config: Config) -> float:
+    """--rate if given (0 is a bad rate, not "the default"), else [scheduler] rate_hz."""
+    return check_rate(config.scheduler.rate_hz if args.rate is None else float(args.rate))
 
 
 def add_backend_arguments(p: argparse.ArgumentParser, default_backend: str = "mirror") -> None:

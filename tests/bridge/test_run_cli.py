@@ -31,6 +31,19 @@ def test_run_bad_input(argv: list[str], capsys: pytest.CaptureFixture[str]) -> N
     assert err and "\n" not in err
 
 
+@pytest.mark.parametrize("argv", [["run", "test2", "--clock", "sim", "--out", "OUT"], ["check", "test2"],
+                                  ["demo", "--clock", "sim", "--out", "OUT"],
+                                  ["follow", "udpin:127.0.0.1:9", "--duration", "1", "--out", "OUT"]])
+@pytest.mark.parametrize("rate", ["0", "-50", "1001", "nan"])
+def test_a_bad_rate_is_refused_not_replaced_by_the_default(
+        argv: list[str], rate: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # "--rate 0" once ran at the configured 50 Hz: 0 is falsy, and "rate or default" took it.
+    argv = [str(tmp_path) if a == "OUT" else a for a in argv]
+    assert main([*argv, "--rate", rate]) == EXIT_USAGE
+    assert capsys.readouterr().err.strip().endswith(f"rate {float(rate)!r} Hz: must be in [1, 1000] Hz")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_run_and_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["run", "test2", "--clock", "sim", "--rate", "100", "--out", str(tmp_path)]) == EXIT_OK
     s = json.loads((tmp_path / "summary.json").read_text())

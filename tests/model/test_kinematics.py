@@ -107,9 +107,15 @@ def test_fk_inverts_ik(q: np.ndarray) -> None:
 
 def test_fk_refuses_impossible_lengths(platform: Platform) -> None:
     res = forward_kinematics_result(platform, [0.3, 0.3, 0.3, 0.3, 0.3, 3.0])
-    assert not res.converged
-    with pytest.raises(ConvergenceError, match="did not converge"):
+    assert not res.converged and res.iterations >= 1
+    lo, hi = platform.home_leg_m.min(), platform.home_leg_m.max() + platform.stroke_m
+    with pytest.raises(ConvergenceError) as err:
         forward_kinematics(platform, [0.3, 0.3, 0.3, 0.3, 0.3, 3.0])
+    assert str(err.value).startswith("forward kinematics did not converge after "
+                                     f"{res.iterations} Newton step")
+    # Only the leg that no actuator can reach is named, with the range that can.
+    assert str(err.value).endswith(
+        f"do not close the platform; leg 6 = 3.0000 m outside the actuators' {lo:.4f}–{hi:.4f} m")
 
 
 @pytest.mark.parametrize(
