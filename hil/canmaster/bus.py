@@ -79,6 +79,12 @@ def _python_can_config() -> dict[str, Any]:
     return merged
 
 
+def check_bitrate(bitrate: int) -> int:
+    if not 10_000 <= bitrate <= 1_000_000:
+        raise InputError(f"CAN bitrate {bitrate} bit/s outside 10000..1000000 (classic CAN)")
+    return bitrate
+
+
 def resolve_settings(cfg: CanConfig, options: Mapping[str, Any],
                      pc: Mapping[str, Any] | None = None) -> BusSettings:
     """Interface, channel and bitrate by precedence; ``pc`` is python-can's config (for tests)."""
@@ -111,8 +117,7 @@ def resolve_settings(cfg: CanConfig, options: Mapping[str, Any],
         bitrate = int(raw_bitrate)
     except (TypeError, ValueError):
         raise InputError(f"CAN bitrate {raw_bitrate!r} is not a whole number of bit/s") from None
-    if not 10_000 <= bitrate <= 1_000_000:
-        raise InputError(f"CAN bitrate {bitrate} bit/s outside 10000..1000000 (classic CAN)")
+    check_bitrate(bitrate)
     extra = {k: v for k, v in pc.items() if k not in ("interface", "channel", "bitrate")}
     if sources["interface"] != "python-can":
         extra = {}  # keys such as a PCAN device id belong to the interface they were set for

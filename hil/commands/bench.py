@@ -7,11 +7,10 @@ import importlib
 import json
 import platform as host
 import time
-from pathlib import Path
 from typing import Any
 
 from hil.bench import SECTIONS
-from hil.commands.common import config_and_platform
+from hil.commands.common import config_and_platform, output_file
 from hil.errors import EXIT_OK, InputError
 
 
@@ -34,6 +33,7 @@ def run(args: argparse.Namespace) -> int:
         bad = [n for n in names if n not in SECTIONS]
         if bad:
             raise InputError(f"--only: unknown section {bad[0]!r}; allowed: {', '.join(SECTIONS)}")
+    path = output_file(args.json, "--json") if args.json else None
     results: dict[str, Any] = {
         "host": {"python": host.python_version(), "machine": host.machine(),
                  "time": time.strftime("%Y-%m-%dT%H:%M:%S")},
@@ -53,9 +53,7 @@ def run(args: argparse.Namespace) -> int:
             if isinstance(v, dict | list):
                 v = json.dumps(v)
             print(f"  {k.ljust(width)}  {_fmt(v)}", flush=True)
-    if args.json:
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
+    if path is not None:
         path.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
         print(f"wrote {path}")
     return EXIT_OK

@@ -1,10 +1,11 @@
-"""Helpers shared by subcommands: config loading, pose parsing."""
+"""Helpers shared by subcommands: config loading, pose parsing, output paths."""
 
 from __future__ import annotations
 
 import argparse
 import csv
 import math
+import os
 from pathlib import Path
 
 from hil.config import Config, load_config
@@ -17,6 +18,31 @@ def config_and_platform(args: argparse.Namespace, euler: str | None = None) -> t
     if euler is not None:
         config = config.replace("geometry", euler=euler)
     return config, Platform.from_config(config)
+
+
+def output_dir(value: str | os.PathLike[str], flag: str = "--out") -> Path:
+    """Create the output directory now, before anything runs or moves: a run that can
+    only find out at its end that its figures have nowhere to go has been run for nothing."""
+    path = Path(value)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{flag} {path}: cannot create the directory: {exc.strerror or exc}") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise InputError(f"{flag} {path}: the directory is not writable")
+    return path
+
+
+def output_file(value: str | os.PathLike[str], flag: str) -> Path:
+    """A file to be written at the end, its directory made and checked now."""
+    path = Path(value)
+    if path.is_dir():
+        raise InputError(f"{flag} {path}: is a directory; give a file name")
+    try:
+        output_dir(path.parent, flag)
+    except InputError as exc:
+        raise InputError(f"{flag} {path}: {str(exc).split(': ', 1)[1]} ({path.parent})") from None
+    return path
 
 
 def parse_numbers(text: str, count: int, what: str) -> list[float]:

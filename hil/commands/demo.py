@@ -13,10 +13,9 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
-from pathlib import Path
 from typing import Any
 
-from hil.commands.common import config_and_platform
+from hil.commands.common import config_and_platform, output_dir
 from hil.commands.run import run_trajectory
 from hil.commands.runcommon import add_backend_arguments, tick_rate
 from hil.errors import EXIT_OK, WorkspaceError
@@ -49,8 +48,7 @@ def best_backend() -> tuple[str, dict[str, Any]]:
 
 def run(args: argparse.Namespace) -> int:
     config, platform = config_and_platform(args)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(args.out)
     if args.backend == "auto":
         args.backend, extra = best_backend()
         if extra.get("twin"):

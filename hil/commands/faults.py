@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
-from hil.commands.common import config_and_platform
+from hil.commands.common import config_and_platform, output_dir
 from hil.errors import EXIT_FAULT, EXIT_OK, InputError
 from hil.reliability.faultbase import Result
 from hil.reliability.faults import (
@@ -43,8 +42,7 @@ def run(args: argparse.Namespace) -> int:
         names = wanted
     if args.fast:
         names = [n for n in names if SCENARIOS[n][1]]
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(args.out)
     results = []
     print(f"{'fault':<16} {'ok':<4} {'time to safe':>16}  {'violations/outside':<33} observed", flush=True)
     for name in names:

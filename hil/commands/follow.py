@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -13,7 +12,7 @@ import numpy as np
 from hil import realtime
 from hil.backends import create_backend
 from hil.clock import make_clock
-from hil.commands.common import config_and_platform
+from hil.commands.common import config_and_platform, output_dir
 from hil.commands.runcommon import Progress, add_backend_arguments, backend_options, format_summary, tick_rate
 from hil.errors import InputError
 from hil.mavlink.cue import MotionCue
@@ -65,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     source = parse_source(args.source) if args.source else None
     key = load_signing_key(args.signing_key) if args.signing_key else None
     rate = tick_rate(args, config)
-    out_dir = Path(args.out) if args.out else None
+    out_dir = output_dir(args.out) if args.out else None
     clock = make_clock(args.clock)
     rt = realtime.enter(args.rt_priority)  # before the feed and the backend start threads
 

@@ -14,6 +14,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    for path in plot_run(Path(args.dir)):
+    skipped: list[str] = []
+    for path in plot_run(Path(args.dir), skipped):
         print(f"wrote {path}")
+    for line in skipped:
+        print(f"skipped {line}")
     return EXIT_OK

@@ -10,7 +10,7 @@ import numpy as np
 from hil import realtime
 from hil.backends import create_backend
 from hil.clock import make_clock
-from hil.commands.common import config_and_platform
+from hil.commands.common import config_and_platform, output_dir
 from hil.commands.runcommon import Progress, add_backend_arguments, backend_options, format_summary, tick_rate
 from hil.config import Config
 from hil.errors import InputError
@@ -77,7 +77,7 @@ def run_trajectory(
 
 def run(args: argparse.Namespace) -> int:
     config, platform = config_and_platform(args)
-    out_dir = Path(args.out) if args.out else None
+    out_dir = output_dir(args.out) if args.out else None
     result = run_trajectory(args.trajectory, config, platform, args, out_dir)
     print(f"{args.trajectory} on {args.backend} ({args.clock} clock):")
     print("\n".join(format_summary(result.summary)))

@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
-from pathlib import Path
 from typing import Any
 
 from hil import realtime
-from hil.commands.common import config_and_platform
+from hil.commands.common import config_and_platform, output_file
 from hil.commands.runcommon import add_realtime_argument
 from hil.errors import InputError
 
@@ -41,6 +41,7 @@ def run(args: argparse.Namespace) -> int:
     from firmware_proto.group import parse_nodes
     from firmware_proto.plant import ActuatorSpec
     from firmware_proto.servos import open_bus, run_servos
+    from hil.canmaster.bus import check_bitrate
     from hil.canmaster.drives import make_plant, servo_calibration
 
     try:
@@ -51,9 +52,11 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--tick-ms must be 0.1..100, not {args.tick_ms}")
     if args.twin and len(nodes) != 6:
         raise InputError(f"--twin: the twin has six legs; --nodes {args.nodes} names {len(nodes)}")
-    report = Path(args.report) if args.report else None
-    if report is not None and not report.parent.is_dir():
-        raise InputError(f"--report {args.report}: no such directory {str(report.parent)!r}")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise InputError(f"--duration {args.duration}: must be a finite number of seconds > 0")
+    if args.bitrate is not None:
+        check_bitrate(args.bitrate)
+    report = output_file(args.report, "--report") if args.report else None
     config, platform = config_and_platform(args)
     act = config.actuator
     plant: Any = (make_plant(config, platform, twin=True) if args.twin else

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 from typing import Any
 
 from hil import realtime
-from hil.commands.common import config_and_platform
+from hil.commands.common import config_and_platform, output_dir
 from hil.errors import EXIT_FAULT, EXIT_OK, InputError
 from hil.reliability.soak import plan_parts, run_part, soak_ok
 from hil.reliability.wallsoak import run_wall_part
@@ -83,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     lo, hi = realtime.priority_range()
     if args.rt_priority and not lo <= args.rt_priority < hi:
         raise InputError(f"--rt-priority {args.rt_priority}: must be 0 (off) or {lo}..{hi - 1}")
-    out = Path(args.out)
+    out = output_dir(args.out)
     parts = plan_parts(config, platform, out, sim_s=args.sim_s, sim_rate_hz=args.sim_rate,
                        can_rate_hz=args.can_rate, wall_s=args.wall_s, wall_rate_hz=args.wall_rate,
                        config_path=getattr(args, "config", None), rt_priority=args.rt_priority)
@@ -102,7 +101,6 @@ def run(args: argparse.Namespace) -> int:
         results.append(r)
         print("  " + _row(r), flush=True)
     ok = soak_ok(results)
-    out.mkdir(parents=True, exist_ok=True)
     (out / "soak.json").write_text(json.dumps({"ok": ok, "parts": results}, indent=2) + "\n")
     print(f"soak {'passed' if ok else 'FAILED'}; wrote {out / 'soak.json'}")
     return EXIT_OK if ok else EXIT_FAULT
