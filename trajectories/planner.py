@@ -36,6 +36,10 @@ MIN_DISTANCE = 1e-12
 LINE_SAMPLES = 65
 # The sampled maximum of |dl/ds| can miss the true one between samples by O(h²).
 LINE_GAIN_MARGIN = 1.001
+# Ruckig refuses a move longer than about 7600 s (its result -101, "the trajectory duration
+# exceeds its numerical limits"; measured here between 7600 and 8000 s). Two hours is the
+# longest segment accepted, a longer hold is several segments.
+MAX_SEGMENT_DURATION_S = 7200.0
 
 
 @dataclass(frozen=True)
@@ -63,8 +67,8 @@ def finite_vector(values: object, what: str, n: int = DOFS) -> Array:
 def check_duration(duration_s: float | None, what: str) -> None:
     if duration_s is None:
         return
-    if not math.isfinite(duration_s) or duration_s <= 0:
-        raise PlanningError(f"{what}: duration {duration_s!r} s must be finite and > 0")
+    if not math.isfinite(duration_s) or not 0 < duration_s <= MAX_SEGMENT_DURATION_S:
+        raise PlanningError(f"{what}: duration {duration_s!r} s must be in (0, {MAX_SEGMENT_DURATION_S:g}] s")
 
 
 def check_rate(rate_hz: float) -> float:
@@ -97,6 +101,9 @@ def calculate(
         raise PlanningError(f"{what}: {str(exc).replace('[ruckig]', '').strip()}") from None
     except ValueError as exc:
         # The binding raises this for result codes it has no enum member for.
+        if str(exc).startswith("-101 "):
+            raise PlanningError(f"{what}: the move would last longer than Ruckig can plan (its result -101); "
+                                f"split it into segments of at most {MAX_SEGMENT_DURATION_S:g} s") from None
         raise PlanningError(f"{what}: Ruckig could not plan this move ({exc})") from None
     if result not in (ruckig.Result.Working, ruckig.Result.Finished):
         raise PlanningError(f"{what}: Ruckig could not plan this move ({result})")

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.errors import InputError
-from trajectories.planner import SegmentSpec
+from trajectories.planner import MAX_SEGMENT_DURATION_S, SegmentSpec
 
 TOP_KEYS = ("name", "degrees", "segment")
 SEGMENT_KEYS = ("pose", "rotation", "duration_s", "fastest", "label")
@@ -90,8 +90,10 @@ def _segment(
     duration: float | None = None
     if has_duration:
         d = raw["duration_s"]
-        if isinstance(d, bool) or not isinstance(d, int | float) or not math.isfinite(d) or d <= 0:
-            raise InputError(f"{where}: key 'duration_s' = {d!r}: must be a number > 0")
+        if (isinstance(d, bool) or not isinstance(d, int | float) or not math.isfinite(d)
+                or not 0 < d <= MAX_SEGMENT_DURATION_S):
+            raise InputError(f"{where}: key 'duration_s' = {d!r}: must be a number of seconds in "
+                             f"(0, {MAX_SEGMENT_DURATION_S:g}]")
         duration = float(d)
     label = raw.get("label", f"segment {k}")
     if not isinstance(label, str):

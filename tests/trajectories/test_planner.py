@@ -143,3 +143,16 @@ def test_random_moves_are_straight_within_limits_and_on_time(
         _, jac = pose_jacobian(platform, samples)
         speed = np.abs(np.einsum("nij,nj->ni", jac, vels)).max()
         assert speed <= config.planner.max_leg_speed_m_s * (1 + 1e-6)
+
+
+def test_a_move_longer_than_ruckig_can_plan_says_so(config: Config, platform: Platform) -> None:
+    import dataclasses
+
+    slow = dataclasses.replace(config.planner, max_angular_velocity_rad_s=(1e-5,) * 3)
+    target = _neutral_plus(platform, 0, 0, 0, 0, 0, math.radians(30))  # ~52,000 s at this speed
+    with pytest.raises(PlanningError, match=r"longer than Ruckig can plan \(its result -101\); "
+                                            r"split it into segments of at most 7200 s"):
+        plan_move(platform.neutral_pose, np.zeros(6), np.zeros(6), target, slow)
+    with pytest.raises(PlanningError, match=r"duration 7201.0 s must be in \(0, 7200\] s"):
+        plan_move(platform.neutral_pose, np.zeros(6), np.zeros(6), target, config.planner,
+                  duration_s=7201.0)

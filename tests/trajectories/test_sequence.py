@@ -40,7 +40,10 @@ def test_degrees_rotation_and_fastest() -> None:
         ("[[segment]]\nrotation = [0, 0, 0]\nfastest = true\n[[segment]]\nrotation = [0, 0, 0]\n",
          "segment 2: give exactly one of 'duration_s' or 'fastest = true'"),
         ("[[segment]]\nrotation = [0, 0, 0]\nduration_s = -1\n",
-         "segment 1: key 'duration_s' = -1: must be a number > 0"),
+         "segment 1: key 'duration_s' = -1: must be a number of seconds in (0, 7200]"),
+        # Ruckig cannot plan a move much past 7600 s (result -101): refused at the file.
+        ("[[segment]]\nrotation = [0, 0, 0.1]\nduration_s = 8000\n",
+         "segment 1: key 'duration_s' = 8000: must be a number of seconds in (0, 7200]"),
         ("[[segment]]\nrotation = [0, 0, 0]\nduration_s = nan\n",
          "segment 1: key 'duration_s' = nan"),
         ("[[segment]]\nrotation = [0, inf, 0]\nfastest = true\n",
