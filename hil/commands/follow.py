@@ -13,7 +13,14 @@ from hil import realtime
 from hil.backends import create_backend
 from hil.clock import make_clock
 from hil.commands.common import config_and_platform, output_dir
-from hil.commands.runcommon import Progress, add_backend_arguments, backend_options, format_summary, tick_rate
+from hil.commands.runcommon import (
+    Progress,
+    add_backend_arguments,
+    backend_options,
+    format_summary,
+    raise_if_refused,
+    tick_rate,
+)
 from hil.errors import InputError
 from hil.mavlink.cue import MotionCue
 from hil.mavlink.feed import MavlinkFeed, parse_connection, parse_source
@@ -111,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
     if out_dir is not None:
         (out_dir / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
 
+    raise_if_refused(s, result.exit_code)
     print(f"follow {connection} on {args.backend} ({args.dof}-DOF):")
     print("\n".join(format_summary(s)))
     feed_s = s["feed"]

@@ -11,7 +11,14 @@ from hil import realtime
 from hil.backends import create_backend
 from hil.clock import make_clock
 from hil.commands.common import config_and_platform, output_dir
-from hil.commands.runcommon import Progress, add_backend_arguments, backend_options, format_summary, tick_rate
+from hil.commands.runcommon import (
+    Progress,
+    add_backend_arguments,
+    backend_options,
+    format_summary,
+    raise_if_refused,
+    tick_rate,
+)
 from hil.config import Config
 from hil.errors import InputError
 from hil.geometry import Platform
@@ -79,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
     config, platform = config_and_platform(args)
     out_dir = output_dir(args.out) if args.out else None
     result = run_trajectory(args.trajectory, config, platform, args, out_dir)
+    raise_if_refused(result.summary, result.exit_code)
     print(f"{args.trajectory} on {args.backend} ({args.clock} clock):")
     print("\n".join(format_summary(result.summary)))
     if out_dir is not None:

@@ -9,6 +9,7 @@ from typing import Any
 
 from hil.backends import REGISTRY
 from hil.config import Config
+from hil.errors import EXIT_USAGE, InputError
 from hil.scheduler import check_rate
 
 SUMMARY_ROWS: tuple[tuple[str, str, str], ...] = (
@@ -111,6 +112,14 @@ class Progress:
     def done(self) -> None:
         if self.tty and not self.quiet:
             sys.stderr.write("\n")
+
+
+def raise_if_refused(summary: dict[str, Any], exit_code: int) -> None:
+    """A run the backend refused at connect, for bad input (a rate the bus cannot carry, a
+    bad channel), never ticked: its one line, as an error, rather than a table of zeros."""
+    faults = summary.get("faults") or []
+    if exit_code == EXIT_USAGE and summary.get("ticks") == 0 and faults:
+        raise InputError(str(faults[0]))
 
 
 def format_summary(summary: dict[str, Any]) -> list[str]:

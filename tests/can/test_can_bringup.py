@@ -103,7 +103,11 @@ def test_rate_over_the_bus_budget_is_refused(backend_factory: Callable[..., CanB
     code = main(["run", "test2", "--backend", "can", "--clock", "sim", "--rate", "500",
                  "--channel", channel, "--quiet"])
     assert code == EXIT_USAGE
-    assert "72.2 %" in capsys.readouterr().out
+    cap = capsys.readouterr()
+    # One line on stderr, as for any bad input: no summary table of a run that never ticked.
+    assert cap.out == ""
+    assert cap.err.startswith("stewart-hil run: can: rate refused: 500 Hz needs 72.2 %")
+    assert cap.err.count("\n") == 1
     # 125 kbit/s: 50 Hz is fine (61 %), 60 Hz is not.
     assert backend_factory(bitrate=125_000).budget().ok
     assert not backend_factory(bitrate=125_000, rate_hz=60.0).budget().ok
