@@ -267,8 +267,9 @@ class Runner:
                     pk.dyn_rows.append((list(pose), list(vel), list(acc)))
                     self._model_dynamics()
                 cmd = [float(v) for v in pose]
-                track.add(t, cmd, None if meas is None else [float(v) for v in meas])
-                self._write_row(telemetry, tick, source.phase(tm), cmd, sp, fb, meas)
+                phase = source.phase(tm)
+                track.add(t, cmd, None if meas is None else [float(v) for v in meas], phase)
+                self._write_row(telemetry, tick, phase, cmd, sp, fb, meas)
                 ticks += 1
                 t_end = t
                 tm_end = tm
@@ -359,6 +360,7 @@ class Runner:
             "max_err_mm": track.max_mm,
             "max_err_deg": track.max_deg,
             "max_err_unaligned_mm": track.max_raw_mm,
+            "max_err_by_phase": {k: dict(v) for k, v in track.by_phase.items()},
             "tracking_latency_s": track.latency_s,
             "limit_violations": pk.limit_violations,
             "guard_checks": self.guard.checked,

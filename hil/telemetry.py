@@ -85,8 +85,12 @@ class TrackingError:
         self.max_mm = 0.0
         self.max_deg = 0.0
         self.max_raw_mm = 0.0
+        # Per phase (ramp-in, run, park, ...): the ramp-in from home runs every leg at top
+        # speed and sets the run's overall maximum, which says nothing about the trajectory.
+        self.by_phase: dict[str, dict[str, float]] = {}
 
-    def add(self, t_s: float, cmd: Sequence[float], meas: Sequence[float] | None) -> None:
+    def add(self, t_s: float, cmd: Sequence[float], meas: Sequence[float] | None,
+            phase: str = "") -> None:
         self._history.append((t_s, cmd))
         ref = self._at(t_s - self.latency_s)  # also drops what is older: bounded however long
         if meas is None:
@@ -95,9 +99,14 @@ class TrackingError:
         self.max_raw_mm = max(self.max_raw_mm, raw)
         if ref is None:
             return
-        self.max_mm = max(self.max_mm, math.dist(ref[:3], meas[:3]) * 1000.0)
-        ang = max(abs(_wrap(a - b)) for a, b in zip(ref[3:], meas[3:], strict=True))
-        self.max_deg = max(self.max_deg, math.degrees(ang))
+        mm = math.dist(ref[:3], meas[:3]) * 1000.0
+        deg = math.degrees(max(abs(_wrap(a - b)) for a, b in zip(ref[3:], meas[3:], strict=True)))
+        self.max_mm = max(self.max_mm, mm)
+        self.max_deg = max(self.max_deg, deg)
+        if phase:
+            m = self.by_phase.setdefault(phase, {"mm": 0.0, "deg": 0.0})
+            m["mm"] = max(m["mm"], mm)
+            m["deg"] = max(m["deg"], deg)
 
     def _at(self, t: float) -> Sequence[float] | None:
         h = self._history

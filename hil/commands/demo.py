@@ -79,13 +79,17 @@ def run(args: argparse.Namespace) -> int:
         print(f"{name}: exit {result.exit_code}, {s['ticks']} ticks, max error "
               f"{s['max_err_mm']:.3f} mm / {s['max_err_deg']:.3f}°, faults: {len(s['faults'])}")
     print()
-    head = ("trajectory", "ticks", "duration s", "late p99 ms", "overruns", "err mm", "err °",
+    # The error columns are the trajectory's own ("run" phase): the ramp-in from home at top
+    # leg speed is the same for every trajectory and would set all their maxima alike.
+    head = ("trajectory", "ticks", "duration s", "late p99 ms", "overruns", "run err mm", "run err °",
             "violations", "leg speed m/s", "force N")
     print("  ".join(f"{h:>12}" for h in head))
     for s in rows:
         force = s.get("peak_leg_force_n")
+        run = s.get("max_err_by_phase", {}).get("run")
         cells = (s["trajectory"], s["ticks"], f"{s['duration_s']:.2f}", f"{s['late_p99_ms']:.3f}",
-                 s["overruns"], f"{s['max_err_mm']:.3f}", f"{s['max_err_deg']:.3f}",
+                 s["overruns"], "n/a" if run is None else f"{run['mm']:.3f}",
+                 "n/a" if run is None else f"{run['deg']:.3f}",
                  s["limit_violations"], f"{s['peak_leg_speed_m_s']:.3f}",
                  "n/a" if force is None else f"{force:.1f}")
         print("  ".join(f"{c!s:>12}" for c in cells))

@@ -128,6 +128,10 @@ def format_summary(summary: dict[str, Any]) -> list[str]:
         v = summary.get(key)
         text = "n/a" if v is None else fmt.format(v)
         lines.append(f"  {label:<20} {text}")
+    phases = summary.get("max_err_by_phase") or {}
+    if phases:
+        lines.append(f"  {'error by phase':<20} " + ", ".join(
+            f"{name} {v['mm']:.3f} mm / {v['deg']:.3f}°" for name, v in phases.items()))
     for f in summary.get("faults", []):
         lines.append(f"  fault: {f}")
     for e in summary.get("events", []):

@@ -51,6 +51,10 @@ def test_full_chain_on_mirror(config: Config, platform: Platform, tmp_path: Path
     assert s["limit_violations"] == 0 and s["faults"] == []
     assert s["backend"] == "mirror" and s["rate_hz"] == 50.0
     assert s["max_err_mm"] < 2.0 and s["max_err_deg"] < 0.5
+    by = s["max_err_by_phase"]
+    assert list(by) == ["ramp-in", "run", "park"]
+    assert max(v["mm"] for v in by.values()) == s["max_err_mm"]
+    assert max(v["deg"] for v in by.values()) == s["max_err_deg"]
     assert 0 < s["peak_leg_speed_m_s"] <= config.actuator.max_speed_m_s
     assert s["peak_leg_force_n"] is None  # the mirror measures no force
     assert s["peak_leg_force_model_n"] > 50
