@@ -63,6 +63,15 @@ def _max(segments: list[dict[str, Any]], key: str) -> Any:
     return max(vals) if vals else None
 
 
+def _max_by_phase(segments: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    out: dict[str, dict[str, float]] = {}
+    for seg in segments:
+        for phase, err in (seg.get("max_err_by_phase") or {}).items():
+            m = out.setdefault(phase, {"mm": 0.0, "deg": 0.0})
+            m["mm"], m["deg"] = max(m["mm"], err["mm"]), max(m["deg"], err["deg"])
+    return out
+
+
 def combine(name: str, segments: list[dict[str, Any]], stops: list[dict[str, Any]]) -> dict[str, Any]:
     last = segments[-1]
     ok_end = last.get("exit_code") == 0 or stopped_by_host(last) is not None
@@ -85,6 +94,7 @@ def combine(name: str, segments: list[dict[str, Any]], stops: list[dict[str, Any
         "late_max_ms": _max(segments, "late_max_ms"),
         "max_err_mm": _max(segments, "max_err_mm"),
         "max_err_deg": _max(segments, "max_err_deg"),
+        "max_err_by_phase": _max_by_phase(segments),
         "faults": [f for s in segments for f in (s.get("faults") or [])],
         "rss_start_mb": segments[0].get("rss_start_mb"),
         "drives_rss_start_mb": segments[0].get("drives_rss_start_mb"),

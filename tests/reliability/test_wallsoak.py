@@ -55,6 +55,12 @@ def test_segments_add_up_and_pass_only_if_every_stop_was_the_host() -> None:
     assert good["ticks"] == 15000 and good["wire"]["matched"] == 15000 and good["wire"]["ok"]
     assert good["duration_s"] == 300.0 and good["faults"] == [TPDO]
     assert good["host"]["worst_ms"] == 25.0 and good["host_stops"] == [stop]
+    # Per phase, the worst of all segments (not the last segment's alone).
+    a = seg(1, [TPDO], [[1.0, 25.0]], max_err_by_phase={"ramp-in": {"mm": 0.2, "deg": 0.01},
+                                                         "run": {"mm": 0.5, "deg": 0.02}})
+    b = seg(0, max_err_by_phase={"ramp-in": {"mm": 0.1, "deg": 0.03}, "run": {"mm": 0.4, "deg": 0.04}})
+    assert combine("wall-spiral", [a, b], [stop])["max_err_by_phase"] == {
+        "ramp-in": {"mm": 0.2, "deg": 0.03}, "run": {"mm": 0.5, "deg": 0.04}}
     bad = combine("wall-spiral", [first, seg(1, ["node 3: fault 0x8611 (following error)"])], [stop])
     assert bad["exit_code"] == 1
     lost = dict(seg(0), wire={**seg(0)["wire"], "ok": False, "lost": 1})
