@@ -40,7 +40,7 @@ def read_telemetry(path: Path) -> dict[str, Array]:
 
 
 def _needs() -> dict[str, tuple[str, ...]]:
-    """The columns each figure draws from."""
+    """The columns each figure draws from (error.png: the pose's, like pose.png)."""
     return {
         "pose.png": (*(f"cmd_{p}" for p in POSE), *(f"meas_{p}" for p in POSE)),
         "legs.png": (*(f"cmd_leg{i}_m" for i in LEGS), *(f"meas_leg{i}_m" for i in LEGS)),

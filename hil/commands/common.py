@@ -20,16 +20,24 @@ def config_and_platform(args: argparse.Namespace, euler: str | None = None) -> t
     return config, Platform.from_config(config)
 
 
+def _make_dir(path: Path) -> str | None:
+    """Make ``path`` (and its parents); what is wrong with it, or None."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        return f"cannot create the directory: {exc.strerror or exc}"
+    if not os.access(path, os.W_OK | os.X_OK):
+        return "the directory is not writable"
+    return None
+
+
 def output_dir(value: str | os.PathLike[str], flag: str = "--out") -> Path:
     """Create the output directory now, before anything runs or moves: a run that can
     only find out at its end that its figures have nowhere to go has been run for nothing."""
     path = Path(value)
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"{flag} {path}: cannot create the directory: {exc.strerror or exc}") from None
-    if not os.access(path, os.W_OK | os.X_OK):
-        raise InputError(f"{flag} {path}: the directory is not writable")
+    problem = _make_dir(path)
+    if problem:
+        raise InputError(f"{flag} {path}: {problem}")
     return path
 
 
@@ -38,10 +46,9 @@ def output_file(value: str | os.PathLike[str], flag: str) -> Path:
     path = Path(value)
     if path.is_dir():
         raise InputError(f"{flag} {path}: is a directory; give a file name")
-    try:
-        output_dir(path.parent, flag)
-    except InputError as exc:
-        raise InputError(f"{flag} {path}: {str(exc).split(': ', 1)[1]} ({path.parent})") from None
+    problem = _make_dir(path.parent)
+    if problem:
+        raise InputError(f"{flag} {path}: {problem} ({path.parent})")
     return path
 
 
