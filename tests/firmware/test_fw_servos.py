@@ -44,11 +44,15 @@ def test_servos_command_serves_six_nodes() -> None:
         assert rc == [0]
 
 
-def test_servos_refusals() -> None:
+def test_servos_refusals(tmp_path: Path) -> None:
     assert main(["servos", "--interface", "no-such-interface", "--duration", "0.1"]) == EXIT_BACKEND
     assert main(["servos", "--interface", "virtual", "--nodes", "1-200"]) == EXIT_USAGE
     assert main(["servos", "--interface", "virtual", "--twin", "--nodes", "1-3"]) == EXIT_USAGE
-    assert main(["servos", "--interface", "virtual", "--report", "/no/such/dir/r.json"]) == EXIT_USAGE
+    # A report with nowhere to go (its directory would be inside a plain file); --duration
+    # so that a regression ends rather than serving until the test times out.
+    (tmp_path / "file").write_text("x")
+    assert main(["servos", "--interface", "virtual", "--duration", "0.1",
+                 "--report", str(tmp_path / "file" / "r.json")]) == EXIT_USAGE
 
 
 def test_servos_moving_the_twin_report_their_end(tmp_path: Path) -> None:

@@ -140,7 +140,11 @@ def poses(rows: list[dict[str, str]], phase: str | None = None) -> np.ndarray:
 
 
 def times(rows: list[dict[str, str]], phase: str | None = None) -> np.ndarray:
-    return np.array([float(r["t_s"]) for r in rows if phase is None or r["phase"] == phase])
+    """Motion time, in which the run's events are stamped: the tick time less the deadlines
+    skipped so far (on a loaded machine a tick can skip, and then the two part)."""
+    lag = np.cumsum([int(r["skipped"] or 0) for r in rows]) / 50.0  # follow(): --rate 50
+    t = np.array([float(r["t_s"]) for r in rows]) - lag
+    return t[[phase is None or r["phase"] == phase for r in rows]]
 
 
 def event_times(summary: dict[str, Any], name: str) -> list[float]:
