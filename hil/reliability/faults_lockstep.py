@@ -98,6 +98,26 @@ class Lockstep:
         return [d.state.name for d in group.drives.values()]
 
 
+# A wall-clock scenario runs master and drives in one process on a shared, virtualised
+# host, which now and then holds the process for longer than the TPDO deadline (the soak
+# measures this with its host probe: up to 46 ms). A run stopped that way *before* the
+# injection has not tested the scenario: it runs again, at most this many times in all,
+# and the result lists each such attempt.
+WALL_ATTEMPTS = 3
+HOST_HELD_MS = 10.0
+
+
+def held_before_injection(ls: Lockstep) -> float | None:
+    """How late (ms) the master's own tick was, if the run stopped on TPDO time-outs alone
+    before anything was injected with the master itself held that long; else None."""
+    s = ls.summary
+    faults = s.get("faults") or []
+    late = float(s.get("late_max_ms") or 0.0)
+    if ls.t_inject is not None or not faults or not all("0x8250" in f for f in faults):
+        return None
+    return late if late >= HOST_HELD_MS else None
+
+
 def _rogue_send(channel: str, cob_id: int, data: bytes) -> None:
     """A frame from another station on the in-process bus (not the master, not a drive)."""
     bus = can.Bus(interface="virtual", channel=channel)
@@ -173,7 +193,15 @@ def sc_tpdo_delayed(config: Config, platform: Platform, out: Path) -> Result:
         assert ls.tap is not None
         ls.tap.delay_s = delay
         ls.tap.late = lambda m: m.arbitration_id == 0x182
-    ls = Lockstep(cfg, platform, out, arm=arm, clock_name="wall").run()
+    for attempt in range(1, WALL_ATTEMPTS + 1):
+        ls = Lockstep(cfg, platform, out if attempt == 1 else out / f"attempt{attempt}", arm=arm,
+                      clock_name="wall").run()
+        held = held_before_injection(ls)
+        if held is None:
+            break
+        res.detail.append(f"attempt {attempt} stopped before the injection with the master's own tick "
+                          f"{held:.0f} ms late (the host held the process): "
+                          f"{ls.summary['faults'][0]}; run again")
     if ls.tap is not None:
         res.detail.append(f"TPDOs delayed {ls.tap.delayed}, delivered late {ls.tap.released}")
     r = _can_fault_result(res, ls, 2, (0x8250,))

@@ -66,3 +66,22 @@ def test_every_scenario_is_registered() -> None:
     assert set(FAST) <= set(SCENARIOS)
     assert {"sigint", "sigterm", "second-signal", "cpu-hog", "feed-stop", "feed-flood",
             "feed-garbage", "master-killed", "bus-error"} <= set(SCENARIOS)
+
+
+def test_only_a_host_held_stop_before_the_injection_reruns_a_wall_scenario(
+        config: Config, platform: Platform, tmp_path: Path) -> None:
+    from hil.reliability.faults_lockstep import Lockstep, held_before_injection
+
+    tpdo = "node 1: fault 0x8250 (TPDO1 for SYNC 63 not within 19.0 ms (node(s) 1, 2, 3, 4, 5, 6 silent))"
+
+    def ls(faults: list[str], late_ms: float, injected: float | None) -> Lockstep:
+        run = Lockstep(config, platform, tmp_path)
+        run.summary = {"faults": faults, "late_max_ms": late_ms}
+        run.t_inject = injected
+        return run
+
+    assert held_before_injection(ls([tpdo], 28.5, None)) == 28.5  # the master itself was held
+    assert held_before_injection(ls([tpdo], 3.0, None)) is None  # the drives were slow: a failure
+    assert held_before_injection(ls([tpdo], 28.5, 3.0)) is None  # after the injection: the scenario's
+    assert held_before_injection(ls(["node 3: fault 0x8611 (following error)"], 28.5, None)) is None
+    assert held_before_injection(ls([], 28.5, None)) is None
