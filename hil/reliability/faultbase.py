@@ -55,6 +55,21 @@ class Row:
     stroke_m: tuple[float, ...]
 
 
+# The master's own tick this late means the host held its whole process (drives included).
+HOST_HELD_MS = 10.0
+
+
+def host_held_ms(summary: dict[str, Any]) -> float | None:
+    """How late (ms) the master's own tick was, if a wall-clock run with in-process drives
+    stopped on TPDO time-outs (0x8250) alone with the master itself held that long; else
+    None. The soak asks its host probe instead; here the run loop's own lateness says it."""
+    faults = summary.get("faults") or []
+    late = float(summary.get("late_max_ms") or 0.0)
+    if not faults or not all("0x8250" in f for f in faults):
+        return None
+    return late if late >= HOST_HELD_MS else None
+
+
 def read_telemetry(path: Path) -> list[Row]:
     if not path.exists():
         return []

@@ -23,6 +23,7 @@ from hil.reliability.faultbase import (
     Result,
     Row,
     at_home,
+    host_held_ms,
     limits_ok,
     read_telemetry,
     record_limits,
@@ -104,18 +105,11 @@ class Lockstep:
 # injection has not tested the scenario: it runs again, at most this many times in all,
 # and the result lists each such attempt.
 WALL_ATTEMPTS = 3
-HOST_HELD_MS = 10.0
 
 
 def held_before_injection(ls: Lockstep) -> float | None:
-    """How late (ms) the master's own tick was, if the run stopped on TPDO time-outs alone
-    before anything was injected with the master itself held that long; else None."""
-    s = ls.summary
-    faults = s.get("faults") or []
-    late = float(s.get("late_max_ms") or 0.0)
-    if ls.t_inject is not None or not faults or not all("0x8250" in f for f in faults):
-        return None
-    return late if late >= HOST_HELD_MS else None
+    """:func:`host_held_ms` of a run that stopped before anything was injected; else None."""
+    return None if ls.t_inject is not None else host_held_ms(ls.summary)
 
 
 def _rogue_send(channel: str, cob_id: int, data: bytes) -> None:

@@ -16,6 +16,7 @@ import pytest
 
 from hil.cli import main
 from hil.errors import EXIT_OK
+from hil.reliability.faultbase import host_held_ms
 from tests.can.conftest import count_cycles, read_log
 
 # The keys every backend's summary.json carries (the mirror's run test checks the same).
@@ -27,9 +28,15 @@ SUMMARY_KEYS = ("ticks", "rate_hz", "duration_s", "overruns", "late_p50_ms", "la
 
 def _run(tmp_path: Path, channel: str, *extra: str, log: str = "can.log") -> tuple[dict[str, Any], Path]:
     out = tmp_path / "run"
-    code = main(["run", "test2", "--backend", "can", "--channel", channel, "--out", str(out),
-                 "--can-log", str(out / log), "--quiet", *extra])
-    s = json.loads((out / "summary.json").read_text())
+    for _ in range(3):
+        code = main(["run", "test2", "--backend", "can", "--channel", channel, "--out", str(out),
+                     "--can-log", str(out / log), "--quiet", *extra])
+        s = json.loads((out / "summary.json").read_text())
+        # On the wall clock the shared host now and then holds the whole process past the
+        # TPDO deadline (the master's own tick late by as much): the quick stop is right,
+        # but the run has not shown the chain. Such a run, and only such, goes again.
+        if code == EXIT_OK or host_held_ms(s) is None:
+            break
     assert code == EXIT_OK, s["faults"]
     return s, out
 
