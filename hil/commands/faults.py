@@ -54,6 +54,8 @@ def run(args: argparse.Namespace) -> int:
                 print(f"{'':<22}failed check: {k}", flush=True)
         if r.skipped:
             print(f"{'':<22}skipped: {r.skipped}", flush=True)
+        for why in r.host_reruns:
+            print(f"{'':<22}run again after {why}", flush=True)
     ok = all_ok(results)
     (out / "faults.json").write_text(json.dumps({"ok": ok, "scenarios": [r.as_dict() for r in results]},
                                                 indent=2) + "\n")

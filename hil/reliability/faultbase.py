@@ -36,6 +36,8 @@ class Result:
     detail: list[str] = field(default_factory=list)
     skipped: str | None = None
     wall_s: float = 0.0
+    faults: list[str] = field(default_factory=list)  # the run's own, from its summary
+    host_reruns: list[str] = field(default_factory=list)  # attempts the host stopped, why
 
     def finish(self, **checks: bool) -> Result:
         self.checks.update(checks)
@@ -106,7 +108,8 @@ def record_limits(res: Result, rows: list[Row], summary: dict[str, Any] | None, 
         res.limit_violations = summary.get("limit_violations")
         res.exit_code = summary.get("exit_code")
         res.stopped_by = summary.get("stopped_by")
-        res.detail += [f"fault: {f}" for f in summary.get("faults", [])]
+        res.faults = list(summary.get("faults", []))
+        res.detail += [f"fault: {f}" for f in res.faults]
         res.detail += [f"event: {e}" for e in summary.get("events", [])]
 
 

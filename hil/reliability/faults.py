@@ -82,14 +82,47 @@ SCENARIOS: dict[str, tuple[Scenario, bool]] = {  # name -> (scenario, fast locks
 }
 
 
-def run_scenario(name: str, config: Config, platform: Platform, out: Path) -> Result:
-    fn, _ = SCENARIOS[name]
-    t0 = time.monotonic()
+# The wall-clock scenarios keep six drives in the master's interpreter, on a shared,
+# virtualised host that now and then holds one CPU, or the process, past the TPDO deadline
+# (the soak's host probe: up to 46 ms). None of them expects a TPDO stop; one that fails on
+# TPDO time-outs alone while the probe beside it saw the host stall has not tested the
+# scenario, and runs again: at most WALL_ATTEMPTS in all, each such attempt listed.
+WALL_ATTEMPTS = 3
+HOST_STALL_MS = 10.0
+
+
+def _once(fn: Scenario, name: str, config: Config, platform: Platform, out: Path) -> Result:
     try:
-        res = fn(config, platform, out / name)
+        return fn(config, platform, out)
     except Exception as exc:  # a broken scenario is a failed row, not a crashed harness
         res = Result(name, "", "", observed=f"harness error: {type(exc).__name__}: {exc}")
-        res.finish(ran=False)
+        return res.finish(ran=False)
+
+
+def stopped_by_host(res: Result, host_worst_ms: float | None) -> bool:
+    """A failed wall-clock attempt that the host, not the scenario, ended."""
+    return (not res.ok and bool(res.faults) and all("0x8250" in f for f in res.faults)
+            and host_worst_ms is not None and host_worst_ms >= HOST_STALL_MS)
+
+
+def run_scenario(name: str, config: Config, platform: Platform, out: Path) -> Result:
+    from hil.reliability.hostprobe import Probe
+
+    fn, lockstep = SCENARIOS[name]
+    t0 = time.monotonic()
+    if lockstep:
+        res = _once(fn, name, config, platform, out / name)
+    else:
+        reruns: list[str] = []
+        for attempt in range(1, WALL_ATTEMPTS + 1):
+            where = out / name if attempt == 1 else out / name / f"attempt{attempt}"
+            with Probe(out / name / f"hostprobe{attempt}.json") as probe:
+                res = _once(fn, name, config, platform, where)
+            if attempt == WALL_ATTEMPTS or not stopped_by_host(res, probe.worst_ms):
+                break
+            reruns.append(f"attempt {attempt}: {res.faults[0]}, host stall {probe.worst_ms:.0f} ms")
+        res.host_reruns = reruns
+        res.detail = [f"run again after {r}" for r in reruns] + res.detail
     res.wall_s = time.monotonic() - t0
     return res
 
@@ -115,6 +148,8 @@ def markdown(results: list[Result]) -> str:
     for r in results:
         ok = "skipped: " + r.skipped if r.skipped else ("yes" if r.ok else "**NO**: " + ", ".join(
             k for k, v in r.checks.items() if not v))
+        if r.host_reruns:
+            ok += f" (attempt {len(r.host_reruns) + 1}: " + "; ".join(r.host_reruns) + ")"
         obs = r.observed.replace("|", "/")
         lines.append(f"| **{r.name}**: {r.fault} | {r.expected} | {obs} | {fmt_time(r.time_to_safe_s)} | "
                      f"{fmt_limits(r)} | {ok} |")

@@ -64,6 +64,47 @@ def _merge(parts: list[dict[str, Any]]) -> dict[str, Any]:
             "per_cpu_worst_ms": {str(p["cpu"]): p["worst_ms"] for p in parts}}
 
 
+class Probe:
+    """The probe in child processes for the length of a ``with`` block; ``worst_ms`` after it.
+
+    At SCHED_FIFO ``rt_priority`` where allowed (above what it watches, so that the chain
+    cannot hold it off), else at normal priority.
+    """
+
+    def __init__(self, out: Path, rt_priority: int = 60, threshold_ms: float = 5.0) -> None:
+        from hil import realtime
+
+        self.out = out
+        rt = [] if realtime.problem() else ["--rt-priority", str(rt_priority)]
+        self._argv = [sys.executable, "-m", "hil.reliability.hostprobe", str(out),
+                      "--threshold-ms", str(threshold_ms), *rt]
+        self._proc: subprocess.Popen[bytes] | None = None
+        self.report: dict[str, Any] | None = None
+
+    def __enter__(self) -> Probe:
+        self.out.parent.mkdir(parents=True, exist_ok=True)
+        self.out.unlink(missing_ok=True)
+        self._proc = subprocess.Popen(self._argv)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        assert self._proc is not None
+        self._proc.send_signal(signal.SIGTERM)
+        try:
+            self._proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait()
+        try:
+            self.report = json.loads(self.out.read_text())
+        except (OSError, ValueError):
+            self.report = None
+
+    @property
+    def worst_ms(self) -> float | None:
+        return None if self.report is None else float(self.report["worst_ms"])
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m hil.reliability.hostprobe")
     p.add_argument("out")
