@@ -110,7 +110,6 @@ class Runner:
         self.events: list[str] = []
         self._peaks = _Peaks()
         self._source: object = None  # the main motion source, for its summary
-        self._gc: realtime.GcPauses | None = None
 
     # -- one tick -------------------------------------------------------------------------
     def _command(self, t_s: float, pose: list[float], vel: list[float]) -> Setpoint:
@@ -170,10 +169,9 @@ class Runner:
     # -- the run ----------------------------------------------------------------------------
     def run(self) -> RunResult:
         with realtime.frozen_heap() as pauses:
-            self._gc = pauses
-            return self._run()
+            return self._run(pauses)
 
-    def _run(self) -> RunResult:
+    def _run(self, pauses: realtime.GcPauses) -> RunResult:
         period = 1.0 / self.rate_hz
         sched = Scheduler(self.clock, self.rate_hz, max_skip=self.config.scheduler.max_skip,
                           warn_interval_s=self.config.scheduler.warn_interval_s, warn=log.warning)
@@ -297,7 +295,7 @@ class Runner:
         self._model_dynamics(flush=True)
         summary = self._summary(sched, track, ticks, t_end, stopped_by, exit_code)
         summary["motion_delay_s"] = lag
-        summary["gc"] = self._gc.as_dict() if self._gc is not None else None
+        summary["gc"] = pauses.as_dict()
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

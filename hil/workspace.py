@@ -64,6 +64,12 @@ class WorkspaceReport:
     def min_margins(self) -> dict[str, float]:
         return {k: float(np.min(v)) for k, v in self.margins.items()}
 
+    def values(self) -> dict[str, Array]:
+        """Per quantity (the keys of ``margins``), the value its margin is measured on."""
+        return {"stroke_min": self.stroke_m, "stroke_max": self.stroke_m,
+                "base_cone": self.base_cone_deg, "platform_cone": self.platform_cone_deg,
+                "condition": self.condition}
+
 
 _UNITS = {
     "stroke_min": "m",
@@ -116,13 +122,7 @@ def evaluate(platform: Platform, poses: object) -> WorkspaceReport:
 
 def violations(report: WorkspaceReport, first_only: bool = False) -> list[Violation]:
     """Every violation in pose order (then by quantity and leg); optionally just the first."""
-    values = {
-        "stroke_min": report.stroke_m,
-        "stroke_max": report.stroke_m,
-        "base_cone": report.base_cone_deg,
-        "platform_cone": report.platform_cone_deg,
-        "condition": report.condition,
-    }
+    values = report.values()
     found: list[Violation] = []
     bad_rows = np.flatnonzero(np.logical_not(report.ok))
     for row in bad_rows:

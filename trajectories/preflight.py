@@ -131,9 +131,7 @@ def check(
     earliest = min(candidates, key=lambda c: c.time_s) if candidates else None
     worst: list[PreflightViolation] = []
     if earliest is not None:
-        values = {"stroke_min": report.stroke_m, "stroke_max": report.stroke_m,
-                  "base_cone": report.base_cone_deg, "platform_cone": report.platform_cone_deg,
-                  "condition": report.condition}
+        values = report.values()
         for qty, m in report.margins.items():
             worst += _worst_of(trajectory, times, qty, m, values[qty], report.limits[qty], _UNITS[qty])
         if max_leg_speed_m_s is not None:

@@ -3,8 +3,8 @@
 connect: open the bus (any python-can interface, by configuration alone), start
 the in-process virtual drives if asked, bring every drive up by SDO (see
 :mod:`hil.canmaster.bringup`). enable: walk the 402 state machine to
-OPERATION ENABLED (:mod:`hil.canmaster.power`) with the targets at the actual positions, then hold there for
-``ramp_in_s`` before following the command. write: one cycle (six RPDOs, then
+OPERATION ENABLED with the targets at the actual positions, then hold there for
+``ramp_in_s`` (:mod:`hil.canmaster.power`) before following the command. write: one cycle (six RPDOs, then
 SYNC, then six TPDOs). A fault of any kind quick-stops all six drives before
 :class:`DriveFault` is raised. disable: disable voltage, heartbeat consumers
 off, NMT stop. The master produces its heartbeat all along; a master that dies

@@ -308,17 +308,15 @@ class Cycle:
             return len(self._got) == n or (self._fault is not None and not lenient)
 
         with self._cond:
-            if not self._cond.wait_for(done, wait) and not lenient:
+            ran_out = not self._cond.wait_for(done, wait) and not lenient
+            if ran_out:
                 # The rest of the period for the receiving thread to hand over frames
                 # already on the bus: after this process was descheduled, the waiting
                 # thread may wake before the receiver does.
                 self._cond.wait_for(done, max(0.0, self.period_s - wait))
-                ran_out = True
-            else:
-                ran_out = False
             got = dict(self._got)
             stamps = dict(self._stamps)
-        if not ran_out or lenient:
+        if not ran_out:
             return got, []
         now = time.time()
         late = []

@@ -22,8 +22,8 @@ def servo_calibration(config: Config) -> Any:
 
 
 def make_plant(config: Config, platform: Platform, *, twin: bool,
-               start_stroke_m: Sequence[float] | None = None) -> Any:
-    """The plant of six drives; the twin imports pybullet, only when asked."""
+               start_stroke_m: Sequence[float] | None = None, n_axes: int = 6) -> Any:
+    """The plant of the drives (the twin: six legs); it imports pybullet only when asked."""
     from firmware_proto import LeadScrewPlant
     from firmware_proto.plant import ActuatorSpec
 
@@ -41,4 +41,4 @@ def make_plant(config: Config, platform: Platform, *, twin: bool,
     spec = ActuatorSpec(stroke_m=act.stroke_m, lead_m=act.lead_m, max_speed_m_s=act.max_speed_m_s,
                         max_force_n=act.max_force_n)
     start = list(start_stroke_m) if start_stroke_m is not None else None
-    return LeadScrewPlant(6, spec, initial_m=start)
+    return LeadScrewPlant(n_axes, spec, initial_m=start)

@@ -37,9 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from firmware_proto import LeadScrewPlant
     from firmware_proto.group import parse_nodes
-    from firmware_proto.plant import ActuatorSpec
     from firmware_proto.servos import open_bus, run_servos
     from hil.canmaster.bus import check_bitrate
     from hil.canmaster.drives import make_plant, servo_calibration
@@ -58,11 +56,7 @@ def run(args: argparse.Namespace) -> int:
         check_bitrate(args.bitrate)
     report = output_file(args.report, "--report") if args.report else None
     config, platform = config_and_platform(args)
-    act = config.actuator
-    plant: Any = (make_plant(config, platform, twin=True) if args.twin else
-                  LeadScrewPlant(len(nodes), ActuatorSpec(stroke_m=act.stroke_m, lead_m=act.lead_m,
-                                                          max_speed_m_s=act.max_speed_m_s,
-                                                          max_force_n=act.max_force_n)))
+    plant = make_plant(config, platform, twin=args.twin, n_axes=len(nodes))
     rt = realtime.enter(args.rt_priority)  # before the drives' thread starts
     bus = open_bus(args.interface, args.channel, args.bitrate)
     line = (f"stewart-hil servos: nodes {args.nodes} on {args.interface}:{args.channel}"

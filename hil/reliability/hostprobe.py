@@ -65,29 +65,28 @@ def _merge(parts: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 class Probe:
-    """The probe in child processes for the length of a ``with`` block; ``worst_ms`` after it.
-
-    At SCHED_FIFO ``rt_priority`` where allowed (above what it watches, so that the chain
-    cannot hold it off), else at normal priority.
+    """The probe in child processes while a run goes on (``start``/``stop``, or ``with``);
+    its report after. At SCHED_FIFO ``rt_priority`` where that is allowed (above what it
+    watches, so that the chain cannot hold it off); 0: normal scheduling.
     """
 
     def __init__(self, out: Path, rt_priority: int = 60, threshold_ms: float = 5.0) -> None:
         from hil import realtime
 
         self.out = out
-        rt = [] if realtime.problem() else ["--rt-priority", str(rt_priority)]
+        rt = ["--rt-priority", str(rt_priority)] if rt_priority and realtime.problem() is None else []
         self._argv = [sys.executable, "-m", "hil.reliability.hostprobe", str(out),
                       "--threshold-ms", str(threshold_ms), *rt]
         self._proc: subprocess.Popen[bytes] | None = None
         self.report: dict[str, Any] | None = None
 
-    def __enter__(self) -> Probe:
+    def start(self) -> Probe:
         self.out.parent.mkdir(parents=True, exist_ok=True)
         self.out.unlink(missing_ok=True)
         self._proc = subprocess.Popen(self._argv)
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def stop(self) -> dict[str, Any] | None:
         assert self._proc is not None
         self._proc.send_signal(signal.SIGTERM)
         try:
@@ -99,6 +98,13 @@ class Probe:
             self.report = json.loads(self.out.read_text())
         except (OSError, ValueError):
             self.report = None
+        return self.report
+
+    def __enter__(self) -> Probe:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
 
     @property
     def worst_ms(self) -> float | None:

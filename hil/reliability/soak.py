@@ -37,10 +37,10 @@ from hil import realtime
 from hil.config import Config
 from hil.geometry import Platform
 from hil.reliability import netns
-from hil.reliability.faultbase import free_udp_port
+from hil.reliability.faultbase import CLI, free_udp_port
+from hil.reliability.hostprobe import Probe
 from hil.reliability.wire import WireCheck, compare
 
-CLI = [sys.executable, "-m", "hil.cli"]
 # A master that stops on a fault is gone within a few seconds (quick stop, disable, files).
 FINAL_WINDOW_S = 10.0
 
@@ -55,7 +55,7 @@ class Part:
     drives: str | None = None  # where the virtual drives ran, for the report
     peers_dir: Path | None = None  # the namespace's peers: their logs and pid files
     drives_report: Path | None = None  # what ``servos --report`` wrote at its end
-    probe: list[str] | None = None  # hil.reliability.hostprobe beside a wall-clock part
+    probe_priority: int | None = None  # the host probe beside a wall-clock part (0: normal)
     seconds: float | None = None  # a wall-clock part's length
     # The same wall-clock part again for the seconds left, as segment k (after a host stall).
     remake: Callable[[float, int], Part] | None = None
@@ -106,9 +106,8 @@ def run_part(part: Part, timeout_s: float) -> dict[str, Any]:
         for old in part.peers_dir.glob("peer-*"):
             old.unlink()
     probe = None
-    if part.probe is not None:
-        (part.out / "hostprobe.json").unlink(missing_ok=True)
-        probe = subprocess.Popen([*part.probe, str(part.out / "hostprobe.json")])
+    if part.probe_priority is not None:
+        probe = Probe(part.out / "hostprobe.json", part.probe_priority).start()
     sender = None
     if part.sender is not None:
         sender = subprocess.Popen(part.sender, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -146,9 +145,7 @@ def run_part(part: Part, timeout_s: float) -> dict[str, Any]:
         sender.wait(timeout=10)
     result: dict[str, Any] = {"part": part.name, "exit_code": proc.returncode, "wall_s": wall}
     if probe is not None:
-        probe.terminate()
-        probe.wait(timeout=10)
-        result["host"] = _host_report(part.out / "hostprobe.json", ended)
+        result["host"] = _host_report(probe.stop(), ended)
     if part.drives is not None:
         result["drives"] = part.drives
     if part.drives_report is not None:
@@ -222,11 +219,9 @@ def _peer_pids(part: Part) -> list[int]:
     return pids
 
 
-def _host_report(path: Path, ended_monotonic: float) -> dict[str, Any] | None:
+def _host_report(rep: dict[str, Any] | None, ended_monotonic: float) -> dict[str, Any] | None:
     """The probe's account; its stalls of the last seconds before the master ended, by age."""
-    try:
-        rep = json.loads(path.read_text())
-    except (OSError, ValueError):
+    if rep is None:
         return None
     longest = sorted(rep["stalls"], key=lambda s: -s[1])[:5]
     final = [[round(ended_monotonic - t, 3), round(1000.0 * d, 1)] for t, d in rep["stalls"]
@@ -304,8 +299,7 @@ def plan_parts(
                else f"normal scheduling ({rt_why})")
     tail = ["--rate", str(wall_rate_hz), "--quiet", *rt_master]
     # Above both: it measures the host, and must not be held off by the chain itself.
-    probe = [sys.executable, "-m", "hil.reliability.hostprobe",
-             *(["--rt-priority", str(rt_priority + 2)] if rt_why is None else [])]
+    probe = rt_priority + 2 if rt_why is None else 0
 
     def wall_part(name: str, seconds: float, segment: int = 1) -> Part:
         d = out / (name if segment == 1 else f"{name}-{segment}")
@@ -324,7 +318,7 @@ def plan_parts(
         if why is not None:  # the drives (and twin) in the master's process
             return Part(name, [*cli, *master, *on_drives(d), "--out", str(d), *tail], d, d / "can.log",
                         sender=sender, drives=f"in the master's process ({why}); {rt_note}",
-                        probe=probe, seconds=seconds, remake=remake)
+                        probe_priority=probe, seconds=seconds, remake=remake)
         chain = ["--backend", "can", "--interface", "udp_multicast", "--channel", netns.GROUP,
                  "--drives", "external", "--can-log", str(d / "can.log")]
         drives = [*cli, "servos", "--twin", "--interface", "udp_multicast", "--channel", netns.GROUP,
@@ -334,7 +328,7 @@ def plan_parts(
         return Part(name, argv, d, d / "can.log",
                     drives=f"own process, udp_multicast, private netns; {rt_note}",
                     peers_dir=d / "peers", drives_report=d / "drives.json",
-                    probe=probe, seconds=seconds, remake=remake)
+                    probe_priority=probe, seconds=seconds, remake=remake)
 
     parts.append(wall_part("wall-spiral", half))
     parts.append(wall_part("wall-follow", half))
