@@ -48,6 +48,9 @@ class GeometryConfig:
         in_range(self, "base_pair_centres_deg", -360.0, 360.0)
         in_range(self, "platform_pair_centres_deg", -360.0, 360.0)
         positive(self, "home_height_m")
+        # Above home (the retracted end), and whether the stroke reaches it is
+        # checked with the actuator in Platform.from_sections.
+        in_range(self, "neutral_z_m", 0.0, 10.0)
         in_range(self, "base_cone_deg", 0.0, 90.0, open_lo=True, open_hi=True)
         in_range(self, "platform_cone_deg", 0.0, 90.0, open_lo=True, open_hi=True)
         in_range(self, "max_condition", 1.0, 1e9, open_lo=True)

@@ -15,6 +15,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hil.config import ActuatorConfig, Config, EulerOrder, GeometryConfig
+from hil.errors import ConfigError
 
 Array = npt.NDArray[np.float64]
 
@@ -40,6 +41,21 @@ def platform_anchor_angles_deg(g: GeometryConfig) -> tuple[float, ...]:
 def _ring(radius: float, angles_deg: tuple[float, ...]) -> Array:
     a = np.radians(np.asarray(angles_deg, dtype=np.float64))
     return np.stack([radius * np.cos(a), radius * np.sin(a), np.zeros(6)], axis=1)
+
+
+def _require_neutral_in_stroke(g: GeometryConfig, a: ActuatorConfig, legs: Array,
+                               home_leg: Array) -> None:
+    # A pure lift lengthens every leg alike; the neutral pose must leave the end
+    # margin free, or every trajectory would be refused for a reason no key names.
+    extension = float(np.max(np.linalg.norm(legs + np.array([0.0, 0.0, g.neutral_z_m]), axis=1) - home_leg))
+    usable = a.stroke_m - a.end_margin_m
+    if extension > usable:
+        horiz = np.linalg.norm(legs[:, :2], axis=1)
+        top = float(np.min(np.sqrt((home_leg + usable) ** 2 - horiz**2))) - g.home_height_m
+        raise ConfigError(
+            f"geometry.neutral_z_m = {g.neutral_z_m!r}: extends the legs {extension * 1e3:.1f} mm, "
+            f"beyond the stroke less its end margin ({usable * 1e3:.1f} mm); "
+            f"must be in [0, {top:.4f}] m with this actuator")
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,6 +90,7 @@ class Platform:
             arr.setflags(write=False)
         axis = legs / home_leg[:, None]
         axis.setflags(write=False)
+        _require_neutral_in_stroke(g, a, legs, home_leg)
         return cls(
             base=base,
             plat=plat,

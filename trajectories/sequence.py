@@ -137,4 +137,6 @@ def load_sequence(path: str | Path, *, neutral_translation: tuple[float, ...], d
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise InputError(f"cannot read sequence {p}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{p}: not a text file (sequence files are UTF-8 TOML)") from None
     return parse_sequence(text, str(p), neutral_translation=neutral_translation, dof=dof)

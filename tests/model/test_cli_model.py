@@ -59,6 +59,19 @@ def test_fk_no_solution_exit_3(capsys: pytest.CaptureFixture[str]) -> None:
     assert "did not converge" in capsys.readouterr().err
 
 
+def test_fk_of_legs_past_the_stroke_closes_but_is_unreachable(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    # 1 m legs close the platform 0.73 m up: a pose, but not one the actuators reach.
+    assert main(["fk", "--legs", "1,1,1,1,1,1", "--json"]) == EXIT_UNREACHABLE
+    out = json.loads(capsys.readouterr().out)
+    assert out["reachable"] is False
+    assert {v["leg"] for v in out["violations"] if v["quantity"] == "stroke_max"} == set(range(1, 7))
+    assert main(["fk", "--legs", ",".join(["0.378265635"] * 6)]) == EXIT_OK
+    text = capsys.readouterr().out
+    assert "-0.000000000" not in text and "outside the workspace" not in text
+
+
 def test_sizing_shows_the_corrections(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["sizing"]) == EXIT_OK
     out = capsys.readouterr().out

@@ -39,6 +39,8 @@ def test_paper_anchor_order(config: Config) -> None:
         ({"pwm": {"min_pulse_us": 2500, "max_pulse_us": 2000}}, "pwm.max_pulse_us"),
         ({"planner": {"max_linear_jerk_m_s3": [1, 0, 1]}}, "planner.max_linear_jerk_m_s3"),
         ({"can": {"node_ids": [1, 2, 3, 4, 5, 5]}}, "can.node_ids"),
+        ({"geometry": {"neutral_z_m": float("nan")}}, "geometry.neutral_z_m = nan: must be finite"),
+        ({"geometry": {"neutral_z_m": -0.1}}, "geometry.neutral_z_m = -0.1: must be in [0, 10]"),
     ],
 )
 def test_bad_values_name_the_key(data: dict, needle: str) -> None:
@@ -47,6 +49,20 @@ def test_bad_values_name_the_key(data: dict, needle: str) -> None:
     msg = str(exc.value)
     assert needle in msg
     assert "\n" not in msg
+
+
+def test_neutral_beyond_the_stroke_names_the_reachable_range() -> None:
+    from hil.geometry import Platform
+
+    with pytest.raises(ConfigError) as exc:
+        Platform.from_config(config_from_mapping({"geometry": {"neutral_z_m": 0.25}}))
+    msg = str(exc.value)
+    assert msg.startswith("geometry.neutral_z_m = 0.25: extends the legs")
+    top = float(msg.rsplit("[0, ", 1)[1].split("]")[0])
+    # The bound it names is the true one: just inside builds, just outside does not.
+    Platform.from_config(config_from_mapping({"geometry": {"neutral_z_m": top - 1e-4}}))
+    with pytest.raises(ConfigError):
+        Platform.from_config(config_from_mapping({"geometry": {"neutral_z_m": top + 1e-4}}))
 
 
 def test_user_file_overrides_only_what_it_says(tmp_path: Path) -> None:

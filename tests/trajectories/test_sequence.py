@@ -100,6 +100,14 @@ def test_missing_file(config: Config, platform: Platform) -> None:
         build("nope/missing.toml", config, platform)
 
 
+def test_a_file_that_is_not_utf8_is_refused(tmp_path: Path, config: Config,
+                                            platform: Platform) -> None:
+    f = tmp_path / "latin1.toml"
+    f.write_bytes(b'[[segment]]\nlabel = "yaw 30\xb0"\nrotation = [0, 0, 0.5]\nfastest = true\n')
+    with pytest.raises(InputError, match="not a text file"):
+        build(str(f), config, platform)
+
+
 def test_sequence_starts_and_ends_at_rest(tmp_path: Path, config: Config, platform: Platform) -> None:
     f = tmp_path / "s.toml"
     f.write_text("[[segment]]\npose = [0.01, 0.0, 0.11, 0.0, 0.05, 0.0]\nfastest = true\n")
