@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -49,6 +50,10 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
             continue
         mod = importlib.import_module(f"hil.commands.{module}")
         p = sub.add_parser(name, help=help_text, description=help_text)
+        # Also after the command (`run test2 --config f.toml`); SUPPRESS keeps a
+        # --config given before the command when this one is absent.
+        p.add_argument("--config", metavar="FILE", default=argparse.SUPPRESS,
+                       help="TOML config (default: the shipped one)")
         mod.add_arguments(p)
         p.set_defaults(_run=mod.run)
     return parser
@@ -87,7 +92,16 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def entry() -> None:
-    sys.exit(main())
+    try:
+        code = main()
+        sys.stdout.flush()
+    except BrokenPipeError:
+        # The reader went away (`stewart-hil sizing | head`): not an error of ours.
+        # Point stdout at /dev/null so the interpreter's own flush at exit is quiet.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        code = 0
+    sys.exit(code)
 
 
 if __name__ == "__main__":

@@ -72,6 +72,25 @@ def test_fk_of_legs_past_the_stroke_closes_but_is_unreachable(
     assert "-0.000000000" not in text and "outside the workspace" not in text
 
 
+def test_config_goes_before_or_after_the_command(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str],
+) -> None:
+    f = tmp_path / "tall.toml"
+    f.write_text("[geometry]\nhome_height_m = 0.3\n")
+    home = ["--pose", "0,0,0,0,0,0", "--json"]
+
+    def legs(argv: list[str]) -> float:
+        assert main(argv) == EXIT_OK
+        return float(json.loads(capsys.readouterr().out)[0]["lengths_m"][0])
+
+    default = legs(["ik", *home])
+    before = legs(["--config", str(f), "ik", *home])
+    after = legs(["ik", *home, "--config", str(f)])
+    assert before == after and after > default + 0.03
+    assert main(["ik", *home, "--config", str(tmp_path / "missing.toml")]) == EXIT_USAGE
+    assert "cannot read config" in capsys.readouterr().err
+
+
 def test_sizing_shows_the_corrections(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["sizing"]) == EXIT_OK
     out = capsys.readouterr().out
