@@ -110,6 +110,7 @@ class CanBackend(Backend):
                              "udp_multicast, socketcan or a real adapter")
         self.drives = drives
         self.lockstep = clock == "sim"
+        self._drive_time_s = 0.0
         self.clock_name = clock
         log_path = options.get_str("can_log")
         self.log_path = check_log_path(log_path) if log_path else None
@@ -218,7 +219,8 @@ class CanBackend(Backend):
     def _open(self) -> None:
         s = self.settings
         if self.log_path is not None:
-            self._log = TrafficLog(self.log_path)
+            self._log = TrafficLog(self.log_path,
+                                   clock=self._drive_time if self.lockstep else None)
         bus = open_bus(s)
         self.network = net = MasterNetwork(bus, self._log)
         nodes: dict[int, canopen.RemoteNode] = {}
@@ -283,6 +285,11 @@ class CanBackend(Backend):
         n = max(1, math.ceil(dt_s / _DRIVE_TICK_S - 1e-9))
         for _ in range(n):
             self.group.step(dt_s / n)
+        self._drive_time_s += dt_s
+
+    def _drive_time(self) -> float:
+        """Lockstep: the drives' simulated time, which stamps the CAN log."""
+        return self._drive_time_s
 
     def _answer_now(self) -> None:
         self.group.step(0.0)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import math
 import threading
 import time
 from collections import deque
@@ -143,6 +144,17 @@ def check_log_path(path: str) -> Path:
     return p
 
 
+def _copy(msg: can.Message, *, timestamp: float, channel: Any) -> can.Message:
+    # A copy, not an edit: the same Message object is also dispatched to the master.
+    return can.Message(
+        timestamp=timestamp, arbitration_id=msg.arbitration_id,
+        is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+        is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=msg.data, is_fd=msg.is_fd,
+        is_rx=msg.is_rx, bitrate_switch=msg.bitrate_switch,
+        error_state_indicator=msg.error_state_indicator, channel=channel,
+    )
+
+
 def _numeric_channel(msg: can.Message) -> can.Message:
     """``msg`` itself, or a copy without a channel its log format cannot number."""
     ch = msg.channel
@@ -151,26 +163,30 @@ def _numeric_channel(msg: can.Message) -> can.Message:
     n = can.util.channel2int(ch)
     if n is not None and 0 <= n <= 0xFFFF:
         return msg
-    return can.Message(
-        timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
-        is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
-        is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=msg.data, is_fd=msg.is_fd,
-        is_rx=msg.is_rx, bitrate_switch=msg.bitrate_switch,
-        error_state_indicator=msg.error_state_indicator, channel=None,
-    )
+    return _copy(msg, timestamp=msg.timestamp, channel=None)
+
+
+def _restamped(msg: can.Message, stamp: float) -> can.Message:
+    return _copy(msg, timestamp=stamp, channel=msg.channel)
 
 
 class TrafficLog:
     """A ``can.Logger`` fed from several threads (receiver, cycle, heartbeat)."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, clock: Callable[[], float] | None = None) -> None:
         p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
         try:
+            p.parent.mkdir(parents=True, exist_ok=True)
             self._writer = can.Logger(str(p))
         except (OSError, ValueError) as exc:
             raise InputError(f"--can-log {p}: {exc}") from None
         self.path = p
+        # Lockstep passes its stepped time, so the log replays at the motion's pace rather
+        # than at the speed the run was computed. Without it the frames keep the bus's own
+        # stamps, never earlier than the last one logged: the receiver and the cycle log
+        # from two threads, and ASC and BLF writers take an earlier stamp for absolute.
+        self._clock = clock
+        self._last_stamp = -math.inf
         # BLF and ASC store the channel as a small number: python-can takes a channel name's
         # trailing digits, which for a name like "bench-3f2a91774" overflow the field.
         self._numeric_channels = p.suffix.lower() in (".blf", ".asc")
@@ -183,6 +199,11 @@ class TrafficLog:
             msg = _numeric_channel(msg)
         with self._lock:
             if not self._stopped:
+                stamp = self._clock() if self._clock is not None else msg.timestamp
+                stamp = max(stamp, self._last_stamp)
+                if stamp != msg.timestamp:
+                    msg = _restamped(msg, stamp)
+                self._last_stamp = stamp
                 self._writer.on_message_received(msg)
                 self.frames += 1
 

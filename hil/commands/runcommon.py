@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 from hil.backends import REGISTRY
@@ -46,7 +47,9 @@ def add_backend_arguments(p: argparse.ArgumentParser, default_backend: str = "mi
     g.add_argument("--interface", help="python-can interface (default: [can] interface)")
     g.add_argument("--channel", help="python-can channel")
     g.add_argument("--bitrate", type=int, help="bit/s")
-    g.add_argument("--can-log", metavar="FILE", help="record all CAN traffic (.asc, .blf, .log)")
+    g.add_argument("--can-log", metavar="FILE",
+                   help="record all CAN traffic (.asc, .blf, .log; default with --out: "
+                        "DIR/can.log; 'none': no record)")
     g.add_argument("--drives", choices=["inprocess", "external"], default=None,
                    help="inprocess: start six virtual drives on the bus (default for virtual)")
     g.add_argument("--twin", action="store_true", help="the virtual drives' plant is the twin")
@@ -69,6 +72,13 @@ def backend_options(args: argparse.Namespace, out_dir: str | None) -> dict[str, 
         v = getattr(args, key, None)
         if v is not None:
             opts[key] = v
+    if getattr(args, "backend", None) == "can":
+        # Every run with an output folder keeps its traffic, so a run that went wrong
+        # can be replayed (python -m can.player) without having been asked for first.
+        if opts.get("can_log") is None and out_dir:
+            opts["can_log"] = str(Path(out_dir) / "can.log")
+        if str(opts.get("can_log", "")).lower() == "none":
+            del opts["can_log"]
     if getattr(args, "twin", False):
         opts["twin"] = True
     if getattr(args, "gui", False):

@@ -3,6 +3,7 @@ and the echo filter for interfaces that hand a process its own frames back."""
 
 from __future__ import annotations
 
+import itertools
 import time
 from pathlib import Path
 
@@ -124,3 +125,34 @@ def test_log_survives_channel_names_with_long_trailing_digits(tmp_path: Path) ->
         log.stop()
         got = list(can.LogReader(str(tmp_path / f"t{suffix}")))
         assert [m.arbitration_id for m in got] == [0x201, 0x080]
+
+
+@pytest.mark.parametrize("suffix", [".asc", ".blf", ".log"])
+def test_log_stamps_never_go_back(tmp_path: Path, suffix: str) -> None:
+    # A frame logged after a later one (the receiver thread behind the cycle) keeps the
+    # later stamp, so no writer takes it for an absolute time.
+    log = TrafficLog(tmp_path / f"t{suffix}")
+    for ts in (100.0, 100.5, 99.0, 101.0):
+        log(can.Message(timestamp=ts, arbitration_id=0x701, data=b"\x00", is_extended_id=False))
+    log.stop()
+    got = [m.timestamp for m in can.LogReader(str(tmp_path / f"t{suffix}"))]
+    assert [b - a for a, b in itertools.pairwise(got)] == pytest.approx([0.5, 0.0, 0.5],
+                                                                                  abs=1e-5)
+
+
+def test_log_takes_the_clock_it_is_given(tmp_path: Path) -> None:
+    now = [0.0]
+    log = TrafficLog(tmp_path / "t.log", clock=lambda: now[0])
+    for k in range(3):
+        now[0] = 0.02 * k
+        log(can.Message(timestamp=1.8e9, arbitration_id=0x080, data=b"", is_extended_id=False))
+    log.stop()
+    got = [m.timestamp for m in can.LogReader(str(tmp_path / "t.log"))]
+    assert got == pytest.approx([0.0, 0.02, 0.04])
+
+
+def test_an_unwritable_log_is_one_input_error(tmp_path: Path) -> None:
+    blocker = tmp_path / "plain-file"
+    blocker.write_text("")
+    with pytest.raises(InputError, match=r"--can-log .*plain-file/x\.asc"):
+        TrafficLog(blocker / "x.asc")

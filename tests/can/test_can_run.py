@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import bisect
 import csv
+import itertools
 import json
 import subprocess
 import sys
@@ -26,11 +27,13 @@ SUMMARY_KEYS = ("ticks", "rate_hz", "duration_s", "overruns", "late_p50_ms", "la
                 "tracking_latency_s", "exit_code", "trajectory", "clock")
 
 
-def _run(tmp_path: Path, channel: str, *extra: str, log: str = "can.log") -> tuple[dict[str, Any], Path]:
+def _run(tmp_path: Path, channel: str, *extra: str,
+         log: str | None = "can.log") -> tuple[dict[str, Any], Path]:
     out = tmp_path / "run"
+    log_args = ["--can-log", str(out / log)] if log else []
     for _ in range(3):
         code = main(["run", "test2", "--backend", "can", "--channel", channel, "--out", str(out),
-                     "--can-log", str(out / log), "--quiet", *extra])
+                     *log_args, "--quiet", *extra])
         s = json.loads((out / "summary.json").read_text())
         # On the wall clock the shared host now and then holds the whole process past the
         # TPDO deadline (the master's own tick late by as much): the quick stop is right,
@@ -80,10 +83,18 @@ def _check_log(s: dict[str, Any], out: Path, name: str) -> None:
     tpdos = sum(1 for m in msgs if 0x181 <= m.arbitration_id <= 0x186)
     assert tpdos == b["tpdos_received"] == 6 * syncs
     assert b["can_log_frames"] == len(msgs) == b["frames_sent"] + b["frames_received"]
+    # Stamps never go back (two threads log; an earlier stamp turns absolute in ASC and BLF,
+    # which stalls can.player), and lockstep stamps stepped time: the log spans the cycles.
+    stamps = [m.timestamp for m in msgs]
+    assert all(b2 >= b1 for b1, b2 in itertools.pairwise(stamps))
+    if b["lockstep"]:
+        # (the bring-up steps a few periods without a SYNC: boot-up, the NMT start)
+        assert stamps[-1] - stamps[0] == pytest.approx(syncs / s["rate_hz"], abs=10 / s["rate_hz"])
 
 
 def test_run_test2_lockstep(tmp_path: Path, channel: str) -> None:
-    s, out = _run(tmp_path, channel, "--clock", "sim")
+    # No --can-log: a run with --out records its traffic in DIR/can.log all the same.
+    s, out = _run(tmp_path, channel, "--clock", "sim", log=None)
     for key in SUMMARY_KEYS:
         assert key in s
     assert s["backend"] == "can" and s["clock"] == "sim" and s["faults"] == []
@@ -95,8 +106,10 @@ def test_run_test2_lockstep(tmp_path: Path, channel: str) -> None:
     worst = _check_tracking(s, out)
     assert s["max_err_mm"] < 1.0 and s["max_err_deg"] < 0.3
     # Lockstep is deterministic: a second run gives the same telemetry.
-    again, out2 = _run(tmp_path / "again", channel, "--clock", "sim")
+    again, out2 = _run(tmp_path / "again", channel, "--clock", "sim", "--can-log", "none",
+                       log=None)
     assert (out2 / "telemetry.csv").read_text() == (out / "telemetry.csv").read_text()
+    assert again["backend_summary"]["can_log"] is None and not (out2 / "can.log").exists()
     assert again["max_err_mm"] == s["max_err_mm"] and worst > 0
 
 
