@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import logging
 import math
 import threading
 import time
@@ -125,16 +126,34 @@ def resolve_settings(cfg: CanConfig, options: Mapping[str, Any],
     return BusSettings(interface, channel, bitrate, extra, sources)
 
 
+class _HalfBuiltBus(logging.Filter):
+    """Drops python-can's "was not properly shut down" for a bus whose constructor failed:
+    there is nothing to shut down, and the error already says why in one line."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "not properly shut down" not in record.getMessage()
+
+
 def open_bus(settings: BusSettings) -> can.BusABC:
+    failure = ""
+    bus_log = logging.getLogger("can.bus")
+    quiet = _HalfBuiltBus()
+    bus_log.addFilter(quiet)
     try:
-        return can.Bus(**settings.kwargs())
-    except OSError as exc:
-        hint = ""
-        if exc.errno == errno.EAFNOSUPPORT:
-            hint = " (this kernel has no CAN support; see docs/can.md for vcan0 or a real adapter)"
-        raise BackendError(f"can: cannot open {settings.describe()}: {exc}{hint}") from None
-    except (can.CanError, ValueError, ImportError, TypeError) as exc:
-        raise BackendError(f"can: cannot open {settings.describe()}: {exc}") from None
+        try:
+            return can.Bus(**settings.kwargs())
+        except OSError as exc:
+            hint = ""
+            if exc.errno == errno.EAFNOSUPPORT:
+                hint = " (this kernel has no CAN support; see docs/can.md for vcan0 or a real adapter)"
+            failure = f"{exc}{hint}"
+        except (can.CanError, ValueError, ImportError, TypeError) as exc:
+            failure = str(exc)
+        # Leaving the handler dropped the traceback, and with it the half-built bus (its
+        # __del__ ran just now, inside the filter).
+    finally:
+        bus_log.removeFilter(quiet)
+    raise BackendError(f"can: cannot open {settings.describe()}: {failure}")
 
 
 def check_log_path(path: str) -> Path:

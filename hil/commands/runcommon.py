@@ -10,7 +10,7 @@ from typing import Any
 
 from hil.backends import REGISTRY
 from hil.config import Config
-from hil.errors import EXIT_USAGE, InputError
+from hil.errors import EXIT_BACKEND, EXIT_USAGE, BackendError, InputError
 from hil.scheduler import check_rate
 
 SUMMARY_ROWS: tuple[tuple[str, str, str], ...] = (
@@ -125,11 +125,17 @@ class Progress:
 
 
 def raise_if_refused(summary: dict[str, Any], exit_code: int) -> None:
-    """A run the backend refused at connect, for bad input (a rate the bus cannot carry, a
-    bad channel), never ticked: its one line, as an error, rather than a table of zeros."""
+    """A run that never ticked: refused at connect for bad input (a rate the bus cannot
+    carry, a bad channel) or a backend that could not be brought up (no drives answer, no
+    such interface). Its one line, as an error, rather than a table of zeros; the
+    summary.json already written keeps the details."""
     faults = summary.get("faults") or []
-    if exit_code == EXIT_USAGE and summary.get("ticks") == 0 and faults:
+    if summary.get("ticks") != 0 or not faults:
+        return
+    if exit_code == EXIT_USAGE:
         raise InputError(str(faults[0]))
+    if exit_code == EXIT_BACKEND:
+        raise BackendError(str(faults[0]))
 
 
 def format_summary(summary: dict[str, Any]) -> list[str]:

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from hil.cli import main
-from hil.errors import EXIT_INTERRUPTED, EXIT_OK, EXIT_UNREACHABLE, EXIT_USAGE
+from hil.errors import EXIT_BACKEND, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNREACHABLE, EXIT_USAGE
 
 CLI = [sys.executable, "-m", "hil.cli"]
 
@@ -29,6 +29,21 @@ def test_run_bad_input(argv: list[str], capsys: pytest.CaptureFixture[str]) -> N
     assert main([*argv, "--clock", "sim"]) == EXIT_USAGE
     err = capsys.readouterr().err.strip()
     assert err and "\n" not in err
+
+
+def test_a_backend_that_cannot_come_up_is_one_line_exit_5(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # An adapter whose driver this machine lacks: no table of zeros, the reason on stderr,
+    # the details still in summary.json.
+    argv = ["run", "test2", "--backend", "can", "--interface", "pcan", "--channel", "PCAN_USBBUS1",
+            "--drives", "inprocess", "--clock", "sim", "--out", str(tmp_path)]
+    assert main(argv) == EXIT_BACKEND
+    out, err = capsys.readouterr()
+    assert out == ""
+    ours = [line for line in err.splitlines() if line.startswith("stewart-hil run:")]
+    assert len(ours) == 1 and "cannot open pcan:PCAN_USBBUS1" in ours[0]
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["ticks"] == 0 and "cannot open pcan" in s["faults"][0]
 
 
 @pytest.mark.parametrize("argv", [["run", "test2", "--clock", "sim", "--out", "OUT"], ["check", "test2"],
