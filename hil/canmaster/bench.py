@@ -1,8 +1,9 @@
 """``stewart-hil bench`` section "can": the master against six virtual drives on the
 virtual bus, on the wall clock. Measures, never asserts.
 
-- the highest cycle rate with zero missed deadlines: at each rate the master runs
-  its cycle for ``_SECONDS`` (six RPDOs, SYNC, six TPDOs, each tick on an absolute
+- the highest cycle rate with zero missed deadlines at it and every rate below it
+  (a rate that misses gets a second try): at each rate the master runs its cycle for
+  ``_SECONDS`` (six RPDOs, SYNC, six TPDOs, each tick on an absolute
   deadline); a tick is missed when its exchange ends after the next deadline, or a
   TPDO is late (a fault). The virtual bus has no bit rate, so rates above the 70 %
   bus budget are run too (``beyond_bus_budget``) and marked;
@@ -125,13 +126,17 @@ def run_bench(config: Config, platform: Platform) -> dict[str, Any]:
                                        for br in _BITRATES}
     runs = []
     best: float | None = None
+    # Up from the lowest rate; the answer is the last rate before the first that misses
+    # on both of two tries (one try may meet a stall of the shared host), so a clean run
+    # above a failing rate never counts as sustained.
     for rate in RATES_HZ:
         r = wall_rate(config, platform, rate)
+        if r["missed"]:
+            r = wall_rate(config, platform, rate) | {"first_try_missed": r["missed"]}
         runs.append(r)
-        if r["missed"] == 0:
-            best = rate
-        elif best is not None and rate > 2 * best:
+        if r["missed"]:
             break
+        best = rate
     out["virtual_bus_rates"] = runs
     out["highest_clean_rate_hz"] = best
     at_best = next((r for r in runs if r["rate_hz"] == best), None)
