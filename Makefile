@@ -21,7 +21,16 @@ $(STAMP): $(BIN)/python pyproject.toml $(wildcard setup.py)
 	$(BIN)/pip install -q -e '.[dev]'
 	touch $@
 
-install: $(STAMP)
+# The drives' C core is built into the package at install; an edit to it rebuilds the
+# library in place, so a checkout's tests never run yesterday's firmware.
+DRIVE_SRC := $(wildcard firmware_proto/core/src/*.c firmware_proto/core/include/*.h firmware_proto/host/*.c firmware_proto/host/*.h)
+DRIVE_STAMP := $(VENV)/.stamp-drive
+
+$(DRIVE_STAMP): $(STAMP) $(DRIVE_SRC) setup.py
+	$(BIN)/python setup.py -q build_ext --inplace
+	touch $@
+
+install: $(STAMP) $(DRIVE_STAMP)
 
 sysdeps:
 	@./scripts/sysdeps.sh

@@ -35,13 +35,47 @@ static void test_enable_with_stale_target_faults(void)
     CHECK_EQ(d.state, DS402_FAULT_REACTION_ACTIVE);
     CHECK_EQ(d.error_code, 0x8611);
     CHECK(b.n_tx >= 1);
-    const uint8_t want[8] = {0x11, 0x86, 0x21, 0x01, 0, 0, 0, 0};
+    const uint8_t want[8] = {0x11, 0x86, 0x21, FE_REASON_ENABLE, 0, 0, 0, 0};
     CHECK_EQ(b.tx[0].id, 0x82);
     for (int i = 0; i < 8; i++) {
         CHECK_EQ(b.tx[0].data[i], want[i]);
     }
     CHECK(d.statusword & 0x2000);
     CHECK_EQ(d.pos_demand, 20000); /* no lunge */
+}
+
+static void test_enable_with_a_target_inside_the_window_faults(void)
+{
+    /* 9 mm off: inside the 10 mm following-error window, still not target = actual */
+    start(&d, &b, 3);
+    b.position = 20000;
+    nmt(&d, 0x01, 3);
+    rpdo(&d, 0x06, 29000);
+    bus_sync(&d);
+    rpdo(&d, 0x07, 29000);
+    bus_sync(&d);
+    board_clear(&b);
+    rpdo(&d, 0x0F, 29000);
+    bus_sync(&d);
+    CHECK_EQ(d.state, DS402_FAULT_REACTION_ACTIVE);
+    CHECK_EQ(d.error_code, 0x8611);
+    CHECK(b.n_tx >= 1);
+    CHECK_EQ(b.tx[0].id, 0x83);
+    CHECK_EQ(b.tx[0].data[3], FE_REASON_ENABLE);
+    for (int k = 0; k < 10; k++) {
+        drive_process(&d, 1000);
+        CHECK_EQ(d.pos_demand, 20000); /* held, no ramp toward the stale target */
+    }
+    /* within DRIVE_ENABLE_WINDOW_COUNTS of the actual position it enables */
+    start(&d, &b, 4);
+    b.position = 20000;
+    nmt(&d, 0x01, 4);
+    static const uint16_t seq[] = {0x06, 0x07, 0x0F};
+    for (unsigned i = 0; i < 3; i++) {
+        rpdo(&d, seq[i], 20000 + DRIVE_ENABLE_WINDOW_COUNTS);
+        bus_sync(&d);
+    }
+    CHECK_EQ(d.state, DS402_OPERATION_ENABLED);
 }
 
 static void test_jump_in_operation_faults(void)
@@ -150,6 +184,7 @@ static void test_pwm_50hz_and_mapping(void)
 const unit_case csp_cases[] = {
     {"CSP enable at target = actual", test_enable_with_target_equal_actual},
     {"CSP stale target at enable faults", test_enable_with_stale_target_faults},
+    {"CSP target inside the window at enable faults", test_enable_with_a_target_inside_the_window_faults},
     {"CSP setpoint jump faults", test_jump_in_operation_faults},
     {"CSP interpolation 0x60C2", test_interpolation},
     {"CSP following error timeout", test_following_error_timeout},

@@ -171,7 +171,8 @@ _ERROR_CLASSES: dict[int, str] = {
 }
 
 # Reasons this project's drive gives in EMCY manufacturer byte 0 (firmware_proto drive.h).
-_FOLLOWING_REASONS = {1: "setpoint jump larger than the window", 2: "position outside the window too long"}
+_FOLLOWING_REASONS = {1: "setpoint jump larger than the window", 2: "position outside the window too long",
+                      3: "target not at the actual position at enable"}
 
 
 def error_meaning(code: int, manufacturer: bytes = b"") -> str:

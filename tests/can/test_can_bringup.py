@@ -77,8 +77,8 @@ def test_fault_at_enable_is_reset(backend_factory: Callable[..., CanBackend]) ->
     assert b.group.drives[3].state is State402.FAULT
     b.enable()
     assert all(d.state is State402.OPERATION_ENABLED for d in b.group.drives.values())
-    assert any("node 3 in FAULT at enable (0x8611 following error: setpoint jump" in e
-               for e in b.summary()["events"])
+    want = "node 3 in FAULT at enable (0x8611 following error: target not at the actual position"
+    assert any(want in e for e in b.summary()["events"])
 
 
 def test_missing_node_fails_bringup(config: Config, backend_factory: Callable[..., CanBackend]) -> None:

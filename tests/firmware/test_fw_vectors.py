@@ -48,7 +48,7 @@ def test_builders_match_vector_bytes() -> None:
 def test_parsers_match_vector_bytes() -> None:
     sent = [f for c in CASES for s in c.steps for f in s.sent]
     emcy = next(f for f in sent if f.cob_id == 0x082 and f.data[0] == 0x11)
-    assert frames.parse_emcy(emcy.data) == (0x8611, 0x21, bytes([1, 0, 0, 0, 0]))
+    assert frames.parse_emcy(emcy.data) == (0x8611, 0x21, bytes([3, 0, 0, 0, 0]))  # at enable
     tpdo = next(f for f in sent if f.cob_id == 0x182 and f.data[:2] == b"\x37\x12")
     assert frames.parse_tpdo1(tpdo.data) == (0x1237, 20000)
     abort = next(f for f in sent if f.data[:4] == bytes([0x80, 0x34, 0x12, 0x00]))

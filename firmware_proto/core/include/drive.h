@@ -18,6 +18,7 @@
 #define DRIVE_PWM_PERIOD_US 20000u /* 50 Hz servo frame */
 #define DRIVE_STROKE_COUNTS 190000 /* 0.190 m at 1 um/count */
 #define DRIVE_SETTLE_COUNTS 50     /* "stopped" tolerance for quick stop */
+#define DRIVE_ENABLE_WINDOW_COUNTS 50 /* target = actual at enable, to this */
 #define DRIVE_QS_TIMEOUT_US 1000000u
 
 enum nmt_state {
@@ -47,6 +48,7 @@ enum ds402_state {
 /* manufacturer byte 0 of EMCY for ERR_FOLLOWING */
 #define FE_REASON_JUMP 0x01u
 #define FE_REASON_TRACKING 0x02u
+#define FE_REASON_ENABLE 0x03u
 
 typedef struct pdo_param {
     uint32_t cob_id;

@@ -100,7 +100,14 @@ static void enable(drive *d)
     d->fe_flag = false;
     enter(d, DS402_OPERATION_ENABLED);
     servo_output_now(d);
-    /* The setpoint already in 0x607A must equal the actual position. */
+    /* The setpoint already in 0x607A must be the actual position. One elsewhere, even
+     * inside the following-error window, would be a step over the first interpolation
+     * period (9 mm in 10 ms is 9x the servo's speed): faulted, never followed. */
+    if (d->mode_display == 8 &&
+        abs64((int64_t)d->target - d->pos_actual) > (int64_t)DRIVE_ENABLE_WINDOW_COUNTS) {
+        ds402_fault(d, ERR_FOLLOWING, FE_REASON_ENABLE);
+        return;
+    }
     ds402_on_target(d);
 }
 
