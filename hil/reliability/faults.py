@@ -39,6 +39,7 @@ from hil.geometry import Platform
 from hil.reliability.faultbase import Result
 from hil.reliability.faults_lockstep import (
     sc_bus_error,
+    sc_bus_error_recv,
     sc_drive_reboot,
     sc_drive_silent,
     sc_emcy,
@@ -70,6 +71,7 @@ SCENARIOS: dict[str, tuple[Scenario, bool]] = {  # name -> (scenario, fast locks
     "following-error": (sc_following_error, True),
     "drive-reboot": (sc_drive_reboot, True),
     "bus-error": (sc_bus_error, True),
+    "bus-error-recv": (sc_bus_error_recv, True),
     "stall-200ms": (sc_stall, True),
     "cpu-hog": (sc_cpu_hog, False),
     "sigint": (sc_sigint, False),

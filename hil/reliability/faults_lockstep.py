@@ -281,6 +281,52 @@ def sc_bus_error(config: Config, platform: Platform, out: Path) -> Result:
     })
 
 
+def sc_bus_error_recv(config: Config, platform: Platform, out: Path) -> Result:
+    res = Result("bus-error-recv", "the master's adapter stops receiving at t = 3 s "
+                 "(python-can recv raises CanOperationError; send still works)",
+                 "run ends with a fault (exit 1) naming the receive error; the quick stop still "
+                 "goes out to all six; then, master silent, every drive FAULT 0x8130")
+    holder: list[FailingBus] = []
+
+    def arm(ls: Lockstep) -> None:
+        net = ls.backend.network
+        fb = FailingBus(net.bus, fail_recv=True, fail_send=False)
+        net.bus = fb
+        fb.armed = True
+        holder.append(fb)
+    ls = Lockstep(config, platform, out, arm=arm)
+    escaped: BaseException | None = None
+    try:
+        ls.run()
+    except Exception as exc:  # the finding: what escapes the run loop
+        escaped = exc
+        ls.rows = read_telemetry(out / "telemetry.csv")
+    record_limits(res, ls.rows, ls.summary or None, platform.stroke_m)
+    faults = list(ls.summary.get("faults", [])) if escaped is None else []
+    stopped = ls.drive_states()  # before the harness steps them on alone
+    drives_safe, after = _drives_left_alone(ls)
+    period = 1.0 / config.scheduler.rate_hz
+    if ls.t_inject is not None and ls.rows:
+        res.time_to_safe_s = ls.rows[-1].t_s + period - ls.t_inject
+    res.safe_state = "all six quick-stopped by the master, then FAULT by their heartbeat consumers"
+    res.observed = (f"{type(escaped).__name__} escaped the run loop: {escaped}" if escaped is not None
+                    else f"exit {ls.summary.get('exit_code')}; " + "; ".join(faults[:1]))
+    res.detail.append(f"receive errors raised: {holder[0].recv_errors if holder else 0}")
+    res.detail.append(f"drive states after the run: {', '.join(stopped)}")
+    if after is not None:
+        res.detail.append(f"then FAULT 0x8130 on their own after {1000 * after:.0f} ms")
+    return res.finish(**{
+        "run ends with a reported fault (exit 1, summary written)":
+            escaped is None and ls.summary.get("exit_code") == EXIT_FAULT,
+        "the fault names the adapter's receive error (0x8100)":
+            bool(faults) and "0x8100" in faults[0] and "receive error" in faults[0],
+        "quick stop reached all six": len(stopped) == 6 and all(
+            st in ("QUICK_STOP_ACTIVE", "SWITCH_ON_DISABLED") for st in stopped),
+        "drives reach a safe state on their own": drives_safe,
+        "nothing sent outside [0, stroke]": res.max_outside_m == 0.0,
+    })
+
+
 def _drives_left_alone(ls: Lockstep) -> tuple[bool, float | None]:
     """Step the in-process drives on with no master (its bus is dead) until all fault."""
     group = getattr(ls.backend, "group", None)

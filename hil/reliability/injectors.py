@@ -94,18 +94,20 @@ class NullBus:
 
 
 class FailingBus:
-    """Around the master's bus: once ``armed``, ``send`` (and ``recv`` if asked) raise
-    ``can.CanOperationError``, as python-can does for an adapter gone bus-off."""
+    """Around the master's bus: once ``armed``, ``send`` (unless ``fail_send`` is off) and
+    ``recv`` (if ``fail_recv``) raise ``can.CanOperationError``, as python-can does for an
+    adapter gone bus-off or one whose receive path failed."""
 
-    def __init__(self, inner: Any, *, fail_recv: bool = False) -> None:
+    def __init__(self, inner: Any, *, fail_recv: bool = False, fail_send: bool = True) -> None:
         self.inner = inner
         self.armed = False
         self.fail_recv = fail_recv
+        self.fail_send = fail_send
         self.send_errors = 0
         self.recv_errors = 0
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        if self.armed:
+        if self.armed and self.fail_send:
             self.send_errors += 1
             raise can.CanOperationError("injected: bus-off (transmit error counter > 255)")
         self.inner.send(msg, timeout)

@@ -16,7 +16,7 @@ from hil.reliability.faultbase import Row, max_outside_m
 from hil.reliability.faults import SCENARIOS, run_scenario
 
 FAST = ["drive-silent", "tpdo-dropped", "tpdo-delayed", "emcy", "following-error", "drive-reboot",
-        "stall-200ms"]
+        "stall-200ms", "bus-error-recv"]
 
 
 @pytest.mark.parametrize("name", FAST)
@@ -65,7 +65,7 @@ def test_command_writes_the_table(tmp_path: Path) -> None:
 def test_every_scenario_is_registered() -> None:
     assert set(FAST) <= set(SCENARIOS)
     assert {"sigint", "sigterm", "second-signal", "cpu-hog", "feed-stop", "feed-flood",
-            "feed-garbage", "master-killed", "bus-error"} <= set(SCENARIOS)
+            "feed-garbage", "master-killed", "bus-error", "bus-error-recv"} <= set(SCENARIOS)
 
 
 def test_only_a_host_held_stop_before_the_injection_reruns_a_wall_scenario(
