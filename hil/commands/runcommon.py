@@ -148,6 +148,12 @@ def format_summary(summary: dict[str, Any]) -> list[str]:
     if phases:
         lines.append(f"  {'error by phase':<20} " + ", ".join(
             f"{name} {v['mm']:.3f} mm / {v['deg']:.3f}°" for name, v in phases.items()))
+    saturated = summary.get("force_saturated_ticks") or 0
+    if saturated:
+        # Not a fault (the run went on), but never silent: the legs could not hold the command.
+        lines.append(f"  {'SATURATED':<20} {saturated:d} ticks at the "
+                     f"{summary.get('force_limit_n', 0.0):.0f} N actuator limit: the platform "
+                     f"sagged off the command (max error above)")
     for f in summary.get("faults", []):
         lines.append(f"  fault: {f}")
     for e in summary.get("events", []):

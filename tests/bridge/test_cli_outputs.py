@@ -65,3 +65,12 @@ def test_plot_of_a_foreign_csv_is_a_one_line_error(
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and err.endswith("not a stewart-hil telemetry file")
     assert not list(tmp_path.glob("*.png"))
+
+
+def test_saturation_is_never_silent_in_the_summary_table() -> None:
+    from hil.commands.runcommon import format_summary
+
+    base = {"ticks": 10, "faults": [], "events": [], "force_limit_n": 250.0}
+    assert not any("SATURATED" in line for line in format_summary({**base, "force_saturated_ticks": 0}))
+    lines = format_summary({**base, "force_saturated_ticks": 7})
+    assert any("SATURATED" in line and "7 ticks at the 250 N" in line for line in lines)
