@@ -158,6 +158,7 @@ def _sections() -> dict[str, type[Any]]:
     from hil.mavlink.config import CueingConfig, MavlinkConfig
     from sim.config import SimConfig
     from trajectories.limits import PlannerConfig
+    from trajectories.spiral import SpiralParams
 
     return {
         "geometry": GeometryConfig,
@@ -166,6 +167,7 @@ def _sections() -> dict[str, type[Any]]:
         "pwm": PwmConfig,
         "scheduler": SchedulerConfig,
         "planner": PlannerConfig,
+        "spiral": SpiralParams,
         "can": CanConfig,
         "sim": SimConfig,
         "mavlink": MavlinkConfig,
@@ -186,6 +188,7 @@ class Config:
     scheduler: SchedulerConfig = field(default_factory=SchedulerConfig)
     # Typed as Any so this module need not import the owning packages at load time.
     planner: Any = field(default_factory=lambda: _default("planner"))
+    spiral: Any = field(default_factory=lambda: _default("spiral"))
     can: Any = field(default_factory=lambda: _default("can"))
     sim: Any = field(default_factory=lambda: _default("sim"))
     mavlink: Any = field(default_factory=lambda: _default("mavlink"))

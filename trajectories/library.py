@@ -57,7 +57,8 @@ def build(
         if dof == 3:
             raise InputError("spiral translates the platform; it cannot run with --dof 3")
         return build_spiral(
-            spiral or SpiralParams(), limits, centre=start, rate_hz=rate_hz, platform=platform
+            spiral or getattr(config, "spiral", None) or SpiralParams(), limits, centre=start,
+            rate_hz=rate_hz, platform=platform
         )
     if name_or_path in SEQUENCES:
         seq = shipped_sequence(name_or_path, platform, dof)

@@ -17,11 +17,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import numpy.typing as npt
 
-from hil.errors import PlanningError
+from hil.configbase import finite, positive
 from hil.geometry import Platform
 from trajectories.limits import PlannerConfig
 from trajectories.planner import DOFS, check_rate, finite_vector, plan_move
@@ -33,6 +34,12 @@ Array = npt.NDArray[np.float64]
 
 @dataclass(frozen=True)
 class SpiralParams:
+    """The ``[spiral]`` config section: the named trajectory ``spiral``'s shape.
+
+    Whether a given shape fits the workspace is the pre-flight's to say (``check spiral``).
+    """
+
+    SECTION: ClassVar[str] = "spiral"
     radius_m: float = 0.040
     rise_m: float = 0.030
     turns: float = 3.0
@@ -41,13 +48,10 @@ class SpiralParams:
     duration_s: float = 20.0
 
     def __post_init__(self) -> None:
-        for key in ("radius_m", "rise_m", "turns", "tilt_deg", "yaw_deg", "duration_s"):
-            v = getattr(self, key)
-            if not math.isfinite(v):
-                raise PlanningError(f"spiral {key} = {v!r}: must be finite")
-        for key in ("turns", "duration_s"):
-            if getattr(self, key) <= 0:
-                raise PlanningError(f"spiral {key} = {getattr(self, key)!r}: must be > 0")
+        for key in ("radius_m", "rise_m", "tilt_deg", "yaw_deg"):
+            finite(self, key)
+        positive(self, "turns")
+        positive(self, "duration_s")
 
 
 def smoothstep7(tau: float) -> tuple[float, float, float]:

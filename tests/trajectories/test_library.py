@@ -136,3 +136,19 @@ def test_spiral_stays_near_its_parametric_path(config: Config, platform: Platfor
     assert inner.min() > 1e-3
     end = traj.end_state
     np.testing.assert_allclose(end[0], platform.neutral_pose, atol=1e-8)
+
+
+def test_the_spiral_takes_its_shape_from_the_config(platform: Platform) -> None:
+    from hil.config import config_from_mapping
+    from hil.errors import ConfigError
+
+    wide = config_from_mapping({"spiral": {"radius_m": 0.06, "turns": 2, "duration_s": 12}})
+    traj = build("spiral", wide, platform, rate_hz=RATE)
+    got = traj.sample_many(np.arange(0.0, 12.0, 0.01))[0]
+    assert np.hypot(got[:, 0], got[:, 1]).max() == pytest.approx(0.06, rel=0.02)
+    assert traj.duration_s < build("spiral", config_from_mapping({}), platform,
+                                   rate_hz=RATE).duration_s
+    for bad, key in (({"turns": 0}, "spiral.turns"), ({"radius_m": math.nan}, "spiral.radius_m"),
+                     ({"radius": 0.1}, "unknown key 'radius'")):
+        with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+            config_from_mapping({"spiral": bad})
