@@ -35,7 +35,9 @@ install: $(STAMP) $(DRIVE_STAMP)
 sysdeps:
 	@./scripts/sysdeps.sh
 
-firmware: sysdeps
+# The host library needs only the C compiler; the fuzzer's clang and the Cortex-M cross
+# compiler are for the firmware's tests (firmware-test), so the demo never waits on them.
+firmware:
 ifneq ($(FIRMWARE),)
 	$(MAKE) -C firmware_proto host
 endif
