@@ -9,6 +9,7 @@ from typing import Any
 from hil import realtime
 from hil.commands.common import config_and_platform, output_dir
 from hil.errors import EXIT_FAULT, EXIT_OK, InputError
+from hil.reliability import soakreport
 from hil.reliability.soak import plan_parts, run_part, soak_ok
 from hil.reliability.wallsoak import run_wall_part
 
@@ -22,6 +23,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--wall-rate", type=float, default=50.0, help="rate of the wall-clock parts (Hz)")
     p.add_argument("--only", metavar="A,B", help="parts: sim-can, sim-twin, wall-spiral, wall-follow")
     p.add_argument("--out", default="out/soak", help="output directory")
+    p.add_argument("--table", nargs="+", metavar="SOAK_JSON",
+                   help="run nothing: print the README's table from these soak.json files")
     p.add_argument("--rt-priority", type=int, default=50, metavar="N",
                    help="wall-clock parts: the master at SCHED_FIFO N, the drives at N+1, where "
                         "permitted (default 50; 0: normal scheduling)")
@@ -74,6 +77,9 @@ def _host(r: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.table:
+        print(soakreport.table(soakreport.load_parts(args.table)), end="")
+        return EXIT_OK
     config, platform = config_and_platform(args)
     for key in ("sim_s", "sim_rate", "wall_s", "wall_rate"):
         v = getattr(args, key)
@@ -102,5 +108,6 @@ def run(args: argparse.Namespace) -> int:
         print("  " + _row(r), flush=True)
     ok = soak_ok(results)
     (out / "soak.json").write_text(json.dumps({"ok": ok, "parts": results}, indent=2) + "\n")
-    print(f"soak {'passed' if ok else 'FAILED'}; wrote {out / 'soak.json'}")
+    (out / "soak.md").write_text(soakreport.table(results))
+    print(f"soak {'passed' if ok else 'FAILED'}; wrote {out / 'soak.json'} and {out / 'soak.md'}")
     return EXIT_OK if ok else EXIT_FAULT

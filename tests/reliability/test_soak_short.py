@@ -8,7 +8,7 @@ import pytest
 
 from hil.config import load_config
 from hil.geometry import Platform
-from hil.reliability import netns
+from hil.reliability import netns, soakreport
 from hil.reliability.soak import drives_ended_well, plan_parts, run_part, soak_ok
 from hil.reliability.wallsoak import run_wall_part
 
@@ -49,3 +49,8 @@ def test_short_soak_through_the_whole_chain(tmp_path: Path) -> None:
         else:
             assert r["drives"].startswith("in the master's process"), r["drives"]
     assert soak_ok(results)
+    # The README's table comes from these same results, a row per part, every one passed.
+    rows = soakreport.table(results).splitlines()[2:]
+    assert [r.split(" | ")[0].lstrip("| ") for r in rows] == [p.name for p in parts]
+    assert all(r.split(" | ")[-1].startswith("passed") for r in rows)
+    assert f"{by['sim-can']['ticks']}/{by['sim-can']['ticks']} found once, lost 0" in rows[0]
