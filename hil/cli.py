@@ -29,6 +29,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("demo", "the main job: the paper's tests and the spiral through the full chain"),
     "check": ("check", "pre-flight a trajectory: workspace margins or the first violation"),
     "follow": ("follow", "follow a vehicle's motion from MAVLink (washout, jerk-limited)"),
+    "feed-sim": ("feedsim", "publish a scripted flight over MAVLink as a vehicle would"),
     "servos": ("servos", "virtual CiA 402 servo drives (the firmware core) on a CAN bus"),
 }
 

@@ -14,4 +14,5 @@ SECTIONS: dict[str, str] = {
     "sim": "sim.bench",
     "can": "hil.canmaster.bench",
     "gc": "hil.bench.gc",
+    "mavlink": "hil.mavlink.bench",
 }

@@ -221,8 +221,8 @@ def _follow_scenario(name: str, fault: str, expected: str, out: Path, platform: 
         for i, (at, args) in enumerate(senders):
             time.sleep(max(0.0, t0 + at - time.monotonic()))
             err = (out / f"sender{i}.stderr.txt").open("wb")
-            procs.append(subprocess.Popen([sys.executable, "-m", "hil.mavlink.sender", "--connection",
-                                           f"udpout:127.0.0.1:{port}", *args],
+            procs.append(subprocess.Popen([sys.executable, "-m", "hil.cli", "feed-sim",
+                                           f"udpout:127.0.0.1:{port}", "--profile", "turns", *args],
                                           stdout=subprocess.DEVNULL, stderr=err, env=child_env()))
             err.close()
         rc = child.wait(duration_s + 90.0)

@@ -310,8 +310,8 @@ def plan_parts(
         else:
             port = free_udp_port()
             master = ["follow", f"udpin:127.0.0.1:{port}", "--duration", f"{seconds:g}"]
-            sender = [sys.executable, "-m", "hil.mavlink.sender", "--connection",
-                      f"udpout:127.0.0.1:{port}", "--duration", f"{seconds + 60:g}"]
+            sender = [sys.executable, "-m", "hil.cli", "feed-sim", f"udpout:127.0.0.1:{port}",
+                      "--profile", "turns", "--duration", f"{seconds + 60:g}"]
         def remake(left_s: float, k: int) -> Part:
             return wall_part(name, left_s, k)
 

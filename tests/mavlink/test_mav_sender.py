@@ -1,4 +1,5 @@
-"""The demo sender: its synthetic flight, and ``python -m hil.mavlink.sender`` end to end."""
+"""The demo sender: its synthetic flight (the ``turns`` profile), and ``stewart-hil feed-sim``
+end to end as the soak and the fault harness launch it (``python -m hil.cli feed-sim``)."""
 
 from __future__ import annotations
 
@@ -34,8 +35,8 @@ def test_synthetic_turn_is_coordinated_and_plausible() -> None:
 
 def _sender(port: int, seconds: float, *extra: str) -> subprocess.Popen[bytes]:
     return subprocess.Popen(
-        [sys.executable, "-m", "hil.mavlink.sender", "--connection", f"udpout:127.0.0.1:{port}",
-         "--rate", "50", "--duration", str(seconds), *extra],
+        [sys.executable, "-m", "hil.cli", "feed-sim", f"udpout:127.0.0.1:{port}", "--profile",
+         "turns", "--rate", "50", "--duration", str(seconds), *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE,
     )
 
