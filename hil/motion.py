@@ -14,12 +14,22 @@ from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
+import ruckig
 
 from hil.config import Config
 from hil.errors import InputError
 from hil.geometry import Platform
-from trajectories.planner import plan_move
-from trajectories.trajectory import PoseTrajectory
+from trajectories.planner import (
+    DOFS,
+    at_rest,
+    calculate,
+    check_rate,
+    finite_vector,
+    make_input,
+    plan_move,
+    set_current,
+)
+from trajectories.trajectory import Piece, PoseTrajectory, Segment
 
 Array = npt.NDArray[np.float64]
 State = tuple[Array, Array, Array]
@@ -125,38 +135,87 @@ def plan_run(
 # Rotations are undone above this height before descending: at home every leg is at its
 # retracted stop, so descending while still rotated would pull some legs below it.
 RETURN_MIN_Z_M = 0.02
-RETURN_SPEED_MARGIN = 1.05
+
+
+def plan_brake(state: State, config: Config, rate_hz: float) -> PoseTrajectory:
+    """The quickest jerk-limited stop from ``state``: velocity and acceleration to zero,
+    wherever that ends, within the planner's pose limits.
+
+    Ruckig's velocity interface with phase synchronization: where the state's velocity and
+    acceleration are in line (any planned move) every coordinate slows in proportion, so the
+    legs slow in proportion too and none runs faster than it already was, plus what braking
+    from an acceleration must add (a²/2j). Elsewhere (a tracked path) Ruckig falls back to
+    time synchronization. Stopping short of the trajectory's next target, not steering back
+    toward a level pose while still moving, is what keeps the legs within their speed: that
+    steering once asked a leg for 10 % over it.
+    """
+    dt = check_rate(rate_hz)
+    inp = make_input(config.planner)
+    inp.control_interface = ruckig.ControlInterface.Velocity
+    inp.synchronization = ruckig.Synchronization.Phase
+    inp.duration_discretization = ruckig.DurationDiscretization.Discrete
+    set_current(inp, (finite_vector(state[0], "brake start pose"),
+                      finite_vector(state[1], "brake start velocity"),
+                      finite_vector(state[2], "brake start acceleration")))
+    inp.target_velocity = [0.0] * DOFS
+    inp.target_acceleration = [0.0] * DOFS
+    traj = calculate(ruckig.Ruckig(DOFS, dt), inp, "brake")
+    return PoseTrajectory("brake", [Piece(0.0, traj.duration, traj)],
+                          [Segment(0.0, traj.duration, "brake", "move")], rate_hz)
+
+
+def _moving(state: State) -> bool:
+    return not at_rest((np.asarray(state[0]), np.asarray(state[1]), np.asarray(state[2])))
 
 
 def plan_return(
     state: State, config: Config, platform: Platform, t_s: float, rate_hz: float
 ) -> PlannedMotion | None:
-    """A controlled stop from the present command state: level out, then descend to home.
+    """A controlled stop from the command state at ``t_s``: brake, level out, descend to home.
 
-    First to (0, 0, z, 0, 0, 0) at the present height (at least RETURN_MIN_Z_M),
-    then straight down to home, both jerk-limited. The whole path is checked
-    against the workspace before it is used; None if it would leave it.
+    From motion, first :func:`plan_brake` to rest; then, from rest, to
+    (0, 0, z, 0, 0, 0) at that height (at least RETURN_MIN_Z_M) and straight down
+    to home: straight lines held to the planner's leg limits. Every part is
+    checked against the workspace and the actuators' top speed before it is used;
+    None if any would leave them. The first tick after ``t_s`` is one tick on
+    along the brake, so the command's velocity and acceleration carry straight on.
     """
     from trajectories import preflight
 
-    pose, vel, acc = (np.asarray(x, dtype=np.float64) for x in state)
     zero = np.zeros(6)
-    level = zero.copy()
-    level[2] = max(float(pose[2]), RETURN_MIN_Z_M)
+    pose = np.asarray(state[0], dtype=np.float64)
     phases: list[Phase] = []
     t = t_s
-    if _far(pose, level) or _far(vel, zero) or _far(acc, zero):
-        first = plan_move(pose, vel, acc, level, config.planner, rate_hz=rate_hz, label="level",
+    if _moving(state):
+        brake = plan_brake(state, config, rate_hz)
+        phases.append(Phase("return", t, brake))
+        t += brake.duration_s
+        pose = brake.end_state[0]
+    level = zero.copy()
+    level[2] = max(float(pose[2]), RETURN_MIN_Z_M)
+    if _far(pose, level):
+        first = plan_move(pose, zero, zero, level, config.planner, rate_hz=rate_hz, label="level",
                           platform=platform)
         phases.append(Phase("return", t, first))
         t += first.duration_s
     down = plan_move(level, zero, zero, zero, config.planner, rate_hz=rate_hz, label="descend",
                      platform=platform)
     phases.append(Phase("return", t, down))
-    for ph in phases:
-        # Braking from motion can ask a leg for a hair over its top speed (the actuator just
-        # lags a few µm); holding still instead would be the harder stop, so allow 5 %.
-        if not preflight.check(ph.trajectory, platform, rate_hz,
-                               max_leg_speed_m_s=RETURN_SPEED_MARGIN * config.actuator.max_speed_m_s).ok:
-            return None
+    speed = config.actuator.max_speed_m_s
+    if not all(preflight.check(ph.trajectory, platform, rate_hz, max_leg_speed_m_s=speed).ok
+               for ph in phases):
+        return None
     return PlannedMotion("return", phases)
+
+
+def plan_stop(state: State, config: Config, platform: Platform, t_s: float,
+              rate_hz: float) -> PlannedMotion | None:
+    """The last resort when no return home from ``state`` keeps the limits: the brake alone,
+    checked against the workspace only (a leg may be asked for more than its speed and lag);
+    None if even that would leave the workspace."""
+    from trajectories import preflight
+
+    brake = plan_brake(state, config, rate_hz)
+    if not preflight.check(brake, platform, rate_hz).ok:
+        return None
+    return PlannedMotion("return", [Phase("return", t_s, brake)])

@@ -41,7 +41,7 @@ from hil.errors import (
 from hil.geometry import Platform
 from hil.guard import Guard, GuardViolation
 from hil.kinematics import forward_kinematics_result, ik_one
-from hil.motion import MotionSource, PlannedMotion, plan_return
+from hil.motion import MotionSource, PlannedMotion, plan_return, plan_stop
 from hil.pwm import pulses_us
 from hil.scheduler import Scheduler
 from hil.statics import MassModel, inverse_dynamics
@@ -209,7 +209,9 @@ class Runner:
                 if self.stop.requested and not stopping:
                     stopped_by = self.stop.reason
                     self.events.append(f"{stopped_by}: controlled return home")
-                    ret = self._return_from(state, tm_end + period)
+                    # From the time of the last command sent: the return's first tick is then
+                    # one tick on from it, not that command again (a one-tick stop).
+                    ret = self._return_from(state, tm_end)
                     if ret is None:
                         break
                     source, planned, stopping = ret, self._plan_dynamics(ret), True
@@ -303,16 +305,31 @@ class Runner:
 
     def _return_from(self, state: tuple[np.ndarray, np.ndarray, np.ndarray], t_s: float,
                      *, moving: bool = True) -> PlannedMotion | None:
-        """The return home from ``state``; if slowing down from its motion would leave the
-        workspace, hold the last pose (a hard stop, within the limits) and return from rest."""
+        """The return home from ``state`` (the command at ``t_s``), best first: brake, then
+        home, all within the limits; else a jerk-limited stop, then home from rest if that
+        is in the limits (else disable there); else, only if even the stop would leave the
+        workspace, hold the last pose (a one-tick stop) and return from rest."""
+        cfg, plat, rate = self.config, self.platform, self.rate_hz
         if moving:
-            plan = plan_return(state, self.config, self.platform, t_s, self.rate_hz)
+            plan = plan_return(state, cfg, plat, t_s, rate)
             if plan is not None:
+                self.events.append("return: jerk-limited brake to rest, then home, within the limits")
                 return plan
-            self.events.append("return from motion would leave the workspace: holding, then returning")
+            stop = plan_stop(state, cfg, plat, t_s, rate)
+            if stop is not None:
+                rest = stop.sample(stop.duration_s)[0]
+                home = plan_return((rest, np.zeros(6), np.zeros(6)), cfg, plat, stop.duration_s, rate)
+                if home is None:
+                    self.events.append("no return home within the limits: jerk-limited stop, "
+                                       "then disable where it stopped")
+                    return stop
+                self.events.append("no return from motion within the limits: jerk-limited stop, "
+                                   "then home from rest")
+                return PlannedMotion("return", stop.phases + home.phases)
+            self.events.append("even a jerk-limited stop would leave the workspace: "
+                               "holding (a one-tick stop), then returning")
         pose = state[0]
-        plan = plan_return((pose, np.zeros(6), np.zeros(6)), self.config, self.platform, t_s,
-                           self.rate_hz)
+        plan = plan_return((pose, np.zeros(6), np.zeros(6)), cfg, plat, t_s, rate)
         if plan is None:
             self.events.append("no return path inside the workspace: immediate disable")
         return plan

@@ -95,6 +95,9 @@ def test_signal_mid_run_returns_home(tmp_path: Path, sig: signal.Signals) -> Non
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["stopped_by"] == sig.name
     assert f"{sig.name}: controlled return home" in s["events"]
+    # About 3 s in, inside the window where the return once held the last pose instead.
+    assert "return: jerk-limited brake to rest, then home, within the limits" in s["events"]
+    assert not any("holding" in e for e in s["events"]), s["events"]
     rows = list(csv.DictReader((tmp_path / "telemetry.csv").open()))
     assert rows[-1]["phase"] == "return"
     assert max(abs(float(rows[-1][f"cmd_stroke{i}_m"])) for i in range(1, 7)) < 1e-9

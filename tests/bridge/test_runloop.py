@@ -99,6 +99,9 @@ def test_stop_request_returns_home_then_disables(config: Config, platform: Platf
     s = result.summary
     assert s["stopped_by"] == "SIGINT"
     assert any("controlled return home" in e for e in s["events"])
+    # Braked to rest and brought home within the limits, not held still (a one-tick stop).
+    assert "return: jerk-limited brake to rest, then home, within the limits" in s["events"]
+    assert not any("holding" in e for e in s["events"])
     rows = list(csv.DictReader((tmp_path / "telemetry.csv").open()))
     assert rows[-1]["phase"] == "return"
     assert float(rows[-1]["t_s"]) < 12.0  # it did not finish the trajectory
