@@ -26,6 +26,9 @@ class MavlinkConfig:
     # Upper bound on datagrams read per poll, so a flooding sender cannot
     # starve the control loop; the newest sample still wins.
     max_reads_per_poll: int = 2000
+    # Of those, only the newest this many (and older heartbeats) are decoded: the
+    # rest are superseded samples, and decoding them would cost the tick its time.
+    max_decode_per_poll: int = 64
 
     def __post_init__(self) -> None:
         require(bool(self.connection.strip()), self, "connection", "must not be empty")
@@ -36,6 +39,7 @@ class MavlinkConfig:
         in_range(self, "component_id", 1, 255)
         in_range(self, "system_id", 1, 255)
         in_range(self, "max_reads_per_poll", 1, 1_000_000)
+        in_range(self, "max_decode_per_poll", 1, 1_000_000)
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,9 @@
 """The MAVLink motion feed: one vehicle's validated motion, newest first.
 
 ``MavlinkFeed.poll()`` is non-blocking: it reads every datagram waiting (up to
-``max_reads_per_poll``), drops and counts what is not acceptable, and returns
+``max_reads_per_poll``), decodes the newest ``max_decode_per_poll`` of them and any
+older one carrying a HEARTBEAT (:mod:`hil.mavlink.triage`; the rest are superseded,
+counted, never used), drops and counts what is not acceptable, and returns
 the newest :class:`VehicleSample` if anything new and valid arrived, else None.
 It also sends the bridge's own HEARTBEAT every ``heartbeat_period_s`` and
 keeps the feed's health (``ok``, ``lost``, loss and recovery counts).
@@ -39,6 +41,7 @@ from hil.mavlink.frames import (
     specific_force_from_velocity,
 )
 from hil.mavlink.signing import SignatureChecker, wall_ticks
+from hil.mavlink.triage import Newest
 
 MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_AUTOPILOT_INVALID = 8
@@ -144,6 +147,7 @@ class MavlinkFeed:
         self.drops: dict[str, int] = dict.fromkeys(DROP_REASONS, 0)
         self.accepted: dict[str, int] = {}
         self.ignored = 0
+        self.superseded = 0  # older datagrams of a poll, never decoded (hil.mavlink.triage)
         self.io_errors = 0
         self.heartbeats_sent = 0
         self.loss_events = 0
@@ -205,6 +209,7 @@ class MavlinkFeed:
             raise InputError("MAVLink feed is closed")
         now = self._clock()
         self._fresh = False
+        batch = Newest(self.config.max_decode_per_poll) if self._datagrams else None
         for _ in range(self.config.max_reads_per_poll):
             try:
                 data = self._conn.recv(4096)
@@ -213,20 +218,30 @@ class MavlinkFeed:
                 break
             if not data:
                 break
-            for msg in self._parser.parse_buffer(bytearray(data)) or ():
-                self._handle(msg, now)
-            if self._datagrams and self._parser.buf_len() > 0:
-                # A datagram holds whole packets; a tail is junk, and left in
-                # the parser it would eat the start of the next good datagram.
-                self._count("garbage")
-                self._parser.buf = bytearray()
-                self._parser.buf_index = 0
-                self._parser.expected_length = mavlink2.HEADER_LEN_V1 + 2
+            if batch is not None:
+                batch.add(bytes(data))
+            else:
+                self._parse(data, now)
+        if batch is not None:
+            self.superseded += batch.superseded
+            for data in batch:
+                self._parse(data, now)
         self._update_health(now)
         self._heartbeat(now)
         if self._fresh and self.ok:
             return self._sample(now)
         return None
+
+    def _parse(self, data: bytes, now: float) -> None:
+        for msg in self._parser.parse_buffer(bytearray(data)) or ():
+            self._handle(msg, now)
+        if self._datagrams and self._parser.buf_len() > 0:
+            # A datagram holds whole packets; a tail is junk, and left in
+            # the parser it would eat the start of the next good datagram.
+            self._count("garbage")
+            self._parser.buf = bytearray()
+            self._parser.buf_index = 0
+            self._parser.expected_length = mavlink2.HEADER_LEN_V1 + 2
 
     def _count(self, reason: str) -> None:
         self.drops[reason] = self.drops.get(reason, 0) + 1
@@ -376,6 +391,7 @@ class MavlinkFeed:
             "drops_total": sum(self.drops.values()),
             "accepted": dict(self.accepted),
             "ignored": self.ignored,
+            "superseded": self.superseded,
             "io_errors": self.io_errors,
             "heartbeats_sent": self.heartbeats_sent,
             "loss_events": self.loss_events,

@@ -218,8 +218,26 @@ def test_poll_drains_to_the_newest_sample(pair: tuple[MavlinkFeed, MotionSender]
     time.sleep(0.1)
     s = feed.poll()
     assert s is not None and s.attitude_rad[0] == pytest.approx(0.199, abs=1e-6)
-    assert accepted(feed) == 200
+    # Only the newest max_decode_per_poll were decoded: the rest were superseded unread.
+    keep = feed.config.max_decode_per_poll
+    assert accepted(feed) == keep and feed.superseded == 200 - keep
     assert feed.poll() is None  # nothing new
+
+
+def test_a_flood_keeps_its_heartbeat_and_decodes_only_the_newest(
+        pair: tuple[MavlinkFeed, MotionSender]) -> None:
+    # Not locked yet: the one HEARTBEAT is older than the newest 64 datagrams, and kept.
+    feed, sender = pair
+    sender.heartbeat()
+    for k in range(200):  # (the socket's default buffer holds about 250 such datagrams)
+        send_attitude(sender, 1.0 + k * 0.01, roll=k * 0.001)
+    time.sleep(0.1)
+    s = feed.poll()
+    keep = feed.config.max_decode_per_poll
+    assert feed.source == (1, 1)
+    assert s is not None and s.attitude_rad[0] == pytest.approx(0.199, abs=1e-6)
+    assert accepted(feed) == keep and feed.superseded == 200 - keep
+    assert feed.summary()["superseded"] == 200 - keep and feed.summary()["drops_total"] == 0
 
 
 def test_loss_and_recovery_and_a_sender_restart(
