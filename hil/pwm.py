@@ -37,9 +37,14 @@ def motor_angle_deg(stroke_m: float, act: ActuatorConfig) -> float:
     return stroke_m / act.lead_m * 360.0
 
 
+def duty(pulse: float, pwm: PwmConfig) -> float:
+    """The fraction of each PWM period the output is high."""
+    return pulse * 1e-6 * pwm.frequency_hz
+
+
 def servo_command(stroke_m: float, pwm: PwmConfig, act: ActuatorConfig) -> ServoCommand:
     p = pulse_us(stroke_m, pwm, act)
-    return ServoCommand(stroke_m, motor_angle_deg(stroke_m, act), p, p * 1e-6 * pwm.frequency_hz)
+    return ServoCommand(stroke_m, motor_angle_deg(stroke_m, act), p, duty(p, pwm))
 
 
 def pulses_us(strokes_m: list[float], pwm: PwmConfig, act: ActuatorConfig) -> tuple[float, ...]:

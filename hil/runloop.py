@@ -42,7 +42,7 @@ from hil.geometry import Platform
 from hil.guard import Guard, GuardViolation
 from hil.kinematics import forward_kinematics_result, ik_one
 from hil.motion import MotionSource, PlannedMotion, plan_return, plan_stop
-from hil.pwm import pulses_us
+from hil.pwm import duty, motor_angle_deg, pulses_us
 from hil.scheduler import Scheduler
 from hil.statics import MassModel, inverse_dynamics
 from hil.stopflag import StopFlag
@@ -353,9 +353,11 @@ class Runner:
         mp = [math.nan] * 6 if meas is None else [float(v) for v in meas]
         forces = list(fb.forces_n) if fb.forces_n is not None else [None] * 6
         body = list(fb.pose) if fb.pose is not None else [None] * 6
+        act, pwm = self.config.actuator, self.config.pwm
         telemetry.write([
             tick.t_s, *cmd, *cmd_legs, *sp.pulse_us, *meas_legs, *mp, tick.late_s * 1000.0,
             phase, tick.skipped, *sp.stroke_m, *sp.velocity_m_s, *forces, *body,
+            *(motor_angle_deg(s, act) for s in sp.stroke_m), *(duty(p, pwm) for p in sp.pulse_us),
         ])
 
     def _shutdown(self) -> None:

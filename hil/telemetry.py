@@ -34,6 +34,9 @@ COLUMNS: tuple[str, ...] = (
     *(f"cmd_leg_speed{i}_m_s" for i in LEGS),
     *(f"force{i}_n" for i in LEGS),
     *(f"body_{p}" for p in POSE),
+    # the rest of each frame's servo command (hil.pwm): screw angle and PWM duty
+    *(f"motor{i}_deg" for i in LEGS),
+    *(f"duty{i}" for i in LEGS),
 )
 
 

@@ -72,6 +72,11 @@ def test_full_chain_on_mirror(config: Config, platform: Platform, tmp_path: Path
         assert (strokes >= -1e-9).all() and (strokes <= platform.stroke_m + 1e-9).all()
         pulses = [float(r[f"pwm{i}_us"]) for i in range(1, 7)]
         assert np.allclose(pulses, 1000 + 1000 * strokes / platform.stroke_m, atol=1e-6)
+        # the rest of the servo command: 360° of screw per 5 mm of stroke, duty = pulse / 20 ms
+        motor = [float(r[f"motor{i}_deg"]) for i in range(1, 7)]
+        assert np.allclose(motor, strokes / 0.005 * 360.0, atol=1e-5)
+        assert np.allclose([float(r[f"duty{i}"]) for i in range(1, 7)], np.array(pulses) / 20000.0,
+                           atol=1e-9)
     # starts and ends at home, at rest
     for r in (rows[0], rows[-1]):
         assert max(abs(float(r[c])) for c in REQUIRED[1:7]) < 1e-9
