@@ -152,3 +152,8 @@ class DriveCore:
     @property
     def position_counts(self) -> int:
         return ctypes.c_int32(self.read(0x6064)).value
+
+    @property
+    def demand_counts(self) -> int:
+        """0x6062: the interpolated position demand the servo output is made from."""
+        return ctypes.c_int32(self.read(0x6062)).value

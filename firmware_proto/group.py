@@ -46,6 +46,10 @@ class DriveGroup:
         if self.plant.n_axes < len(nodes):
             raise ValueError(f"{len(nodes)} drives on a {self.plant.n_axes}-axis plant")
         self.drives = {n: VirtualDrive(n, self.plant, i, servo) for i, n in enumerate(nodes)}
+        follows = getattr(self.plant, "servo_input", "pulse")
+        if follows not in ("pulse", "demand"):
+            raise ValueError(f"plant servo_input {follows!r}: must be pulse or demand")
+        self._follows_demand = follows == "demand"
         self.loopback = loopback
         self.send_errors = 0
         self.frames_in = 0
@@ -89,13 +93,24 @@ class DriveGroup:
             out = [(n, f) for n, d in self.drives.items() for f in d.advance(dt_s)]
             self.plant.set_targets(self._targets())
             self.plant.step(dt_s)
+            loads = self.plant.forces_n()
+            for d in self.drives.values():
+                d.sense_load(loads[d.axis])
             self._emit(out)
 
     def _targets(self) -> list[float | None]:
         targets: list[float | None] = [None] * self.plant.n_axes
         for d in self.drives.values():
-            targets[d.axis] = d.servo_target_m()
+            targets[d.axis] = d.demand_target_m() if self._follows_demand else d.servo_target_m()
         return targets
+
+    def loads_n(self) -> dict[int, float]:
+        """Per node: the load its drive last read (N, + = compressive)."""
+        return {n: d.load_n for n, d in self.drives.items()}
+
+    def peak_loads_n(self) -> dict[int, float]:
+        """Per node: the largest |load| its drive has read."""
+        return {n: d.peak_load_n for n, d in self.drives.items()}
 
     # -- lockstep -------------------------------------------------------------
     def step(self, dt_s: float) -> None:

@@ -1,9 +1,21 @@
 """The plant seam: what the virtual drives' servos move.
 
-A plant covers every axis at once, so the PyBullet twin can later stand in for
-all six legs with one object. Positions are metres of stroke from fully
-retracted; a target of ``None`` means the servo gets no pulses (unpowered), and
-the self-locking lead screw holds wherever it is.
+A plant covers every axis at once, so the PyBullet twin stands in for all six
+legs with one object (``sim.plant.TwinPlant``, ``--twin``). Positions are
+metres of stroke from fully retracted; a target of ``None`` means the servo gets
+no pulses (unpowered), and the self-locking lead screw holds wherever it is.
+
+What the drives hand to ``set_targets`` is the plant's choice, an optional
+class attribute ``servo_input`` (read by :class:`firmware_proto.group.DriveGroup`):
+
+* ``"pulse"`` (default): where the present 50 Hz PWM frame's pulse tells the
+  servo to go; it changes once per frame, a staircase.
+* ``"demand"``: where the drive's interpolated position demand (0x6062) would
+  put the pulse now, every drive cycle: the same mapping, without the frame's
+  staircase (the twin takes this: docs/twin.md).
+
+Loads go the other way: every drive cycle each drive reads its axis of
+``forces_n()`` (:attr:`firmware_proto.virtual_drive.VirtualDrive.load_n`).
 """
 
 from __future__ import annotations
@@ -57,6 +69,8 @@ class LeadScrewPlant:
     at ``max_force_n`` (stall). The screw is self-locking: loads never back-drive
     it, so an unpowered or stalled leg stays put.
     """
+
+    servo_input = "pulse"
 
     def __init__(self, n_axes: int = 6, spec: ActuatorSpec | None = None,
                  initial_m: Sequence[float] | None = None) -> None:

@@ -1,7 +1,8 @@
 """The digital twin: the leg tree, the free platform and six point-to-point constraints.
 
-Usable on its own (the virtual drives of ``--backend can --twin`` will set
-targets and step it) or behind :class:`sim.backend.SimBackend`.
+Usable on its own (the virtual drives of ``--backend can --twin`` set its
+targets and step it, through :class:`sim.plant.TwinPlant`) or behind
+:class:`sim.backend.SimBackend`.
 
 What makes the loop close exactly (measured, see docs/twin.md):
 
@@ -54,6 +55,11 @@ _MIN_STEP_S = 1e-7
 # 0.03 mm. Held 1 µm off the stop it is clean (measured); 10 µm leaves margin.
 # So home (stroke 0, the bottom stop) is held 10 µm above the stop.
 STOP_CLEARANCE_M = 1e-5
+# Forces of a leg this close to either stop are reported unknown (None): a leg
+# pushed onto the stop shares its load with the limit, and the issue's rule is
+# to keep a millimetre off the stops or say so. Home is in this band, so the
+# loads at home are unknown; holds that check statics stand at neutral (+100 mm).
+FORCE_UNKNOWN_BAND_M = 1e-3
 
 
 def euler_from_matrix(r: Array, order: str) -> tuple[float, float, float]:
@@ -108,9 +114,9 @@ class Twin:
         self.max_force_n = act.max_force_n
         self.max_speed_m_s = act.max_speed_m_s
         self.stroke_m = act.stroke_m
-        # A leg this close to a stop has been pushed onto it (the goals never go
-        # there): the limit carries part of the load and the motor force is not it.
-        self.stop_band_m = STOP_CLEARANCE_M / 2
+        # Within this band of a stop the leg may be on it: the limit may carry part
+        # of the load, so the motor force is not known to be the leg's load.
+        self.stop_band_m = FORCE_UNKNOWN_BAND_M
         self.model = build_urdf(config, platform)
         self._leg_origin = np.stack([f.origin_m for f in self.model.frames])
         self._leg_rot = np.stack([f.rotation for f in self.model.frames])
@@ -230,8 +236,11 @@ class Twin:
         """Hold these stroke targets from now, moving on at ``velocity_m_s`` if given.
 
         Goals are kept :data:`STOP_CLEARANCE_M` inside the stroke (see there).
-        ``locked`` legs are not driven: the self-locking screw holds them where
-        they are whatever the load (their stroke target is ignored).
+        ``locked`` legs are not driven (unpowered, or stalled against a load the
+        motor cannot push): the self-locking screw holds them where they are
+        whatever the load (their stroke target is ignored; a goal function given
+        to :meth:`advance_to` must hold them too), and they never count as
+        saturated.
         """
         s = np.asarray(stroke_m, dtype=np.float64).reshape(6)
         v = np.zeros(6) if velocity_m_s is None else np.asarray(velocity_m_s, np.float64)
@@ -351,7 +360,8 @@ class Twin:
         return self._f.copy()
 
     def forces_known(self) -> npt.NDArray[np.bool_]:
-        """Per leg: False where the leg sits on a stop, so its load is not the motor force."""
+        """Per leg: False within :data:`FORCE_UNKNOWN_BAND_M` of a stop, where the load
+        may be shared with the stop and is not known to be the motor force."""
         band = self.stop_band_m
         known: npt.NDArray[np.bool_] = (self._q >= band) & (self._q <= self.stroke_m - band)
         return known

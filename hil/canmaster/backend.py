@@ -13,7 +13,9 @@ leaves the drives to their heartbeat consumers, which stop them.
 Options: ``interface``, ``channel``, ``bitrate``, ``can_log`` (FILE: .asc, .blf,
 .log), ``drives`` ("inprocess" | "external"), ``twin`` (bool), ``clock``
 ("wall" | "sim": lockstep, the backend steps the in-process drives), and
-``rate_hz``. The bench passes ``beyond_bus_budget``; tests may also pass ``plant`` (a firmware_proto Plant),
+``rate_hz``; with the twin, ``gui`` (bool: PyBullet's window, needs a display) and
+``snapshot_dir`` (``twin_start.png`` at enable, ``twin_end.png`` at disable). The
+bench passes ``beyond_bus_budget``; tests may also pass ``plant`` (a firmware_proto Plant),
 ``start_stroke_m`` and ``drive_bus_wrap`` (a callable around the drives' bus).
 """
 
@@ -108,6 +110,10 @@ class CanBackend(Backend):
         if drives == "external" and self.settings.interface == "virtual":
             raise InputError("can: the virtual interface is in-process only; external drives need "
                              "udp_multicast, socketcan or a real adapter")
+        self.gui = _flag(options.get("gui", False))
+        if self.gui and not self.twin:
+            raise InputError("can: --gui shows the twin: it needs --twin")
+        self.snapshot_dir = options.get_str("snapshot_dir") if self.twin else None
         self.drives = drives
         self.lockstep = clock == "sim"
         self._drive_time_s = 0.0
@@ -149,17 +155,28 @@ class CanBackend(Backend):
         """A reading at tick k is the TPDO sampled at SYNC k: the drive has just reached
         the setpoint of tick k-1 (one interpolation period), the servo sees it at its
         next 50 Hz PWM frame (half a frame on average) and closes on it with its own
-        time constant (the lead-screw plant's, or the twin adapter's servo model)."""
+        time constant (the lead-screw plant's). The twin's servo takes the demand every
+        drive cycle instead, so no frame: see the branch below."""
         if self._state == "closed" and self._rate_hint is None:
             self._rate_hint = 1.0 / period_s  # the run loop asks before connect: its rate
+        plant = self.plant if self.plant is not None else self.options.get("plant")
+        demand = self.twin if plant is None else getattr(plant, "servo_input", "pulse") == "demand"
+        if demand:
+            # The twin's servo follows the drive's demand every drive cycle (no 50 Hz frame),
+            # averaged over one frame, with the config's time constant (sim.servo); a drive
+            # reads the leg as of the last physics step, on average half a step before.
+            lag = (self.config.actuator.time_constant_s + 0.5 / self.config.pwm.frequency_hz
+                   if plant is None else float(getattr(plant, "latency_s", self._servo_tau_s(plant))))
+            return period_s + lag + 0.5 / float(self.config.sim.physics_hz)
         pwm_half = 0.5 / self.config.pwm.frequency_hz
-        return period_s + pwm_half + self._servo_tau_s()
+        return period_s + pwm_half + self._servo_tau_s(plant)
 
-    def _servo_tau_s(self) -> float:
-        tau = getattr(self.plant, "time_constant_s", None)  # the twin's servo model
+    @staticmethod
+    def _servo_tau_s(plant: Any) -> float:
+        tau = getattr(plant, "time_constant_s", None)  # the twin's servo model
         if tau is not None:
             return float(tau)
-        spec = getattr(self.plant, "spec", None)
+        spec = getattr(plant, "spec", None)
         if spec is not None:
             return float(spec.time_constant_s)
         from firmware_proto.plant import ActuatorSpec
@@ -264,7 +281,8 @@ class CanBackend(Backend):
         plant = self.options.get("plant")
         if plant is None:
             plant = make_plant(self.config, self.platform, twin=self.twin,
-                               start_stroke_m=self.options.get("start_stroke_m"))
+                               start_stroke_m=self.options.get("start_stroke_m"),
+                               gui=self.gui, snapshot_dir=self.snapshot_dir)
         self.plant = plant
         servo = servo_calibration(self.config)
         bus: Any = open_bus(self.settings)
@@ -333,7 +351,13 @@ class CanBackend(Backend):
         self._sent = dict(zip(self.ids, held, strict=True))
         self._ramping = True
         self._state = "enabled"
+        self._twin_snapshot("start")
         return self._feedback(self._t_s)
+
+    def _twin_snapshot(self, tag: str) -> None:
+        snap = getattr(self.plant, "snapshot", None) if self.twin else None
+        if snap is not None:
+            snap(tag)
 
     # -- the run ---------------------------------------------------------------------------------
     def write(self, setpoint: Setpoint) -> None:
@@ -427,6 +451,7 @@ class CanBackend(Backend):
             raise BackendError(f"can: disable: {exc}") from None
         finally:
             self._state = "disabled"
+        self._twin_snapshot("end")  # the drives are down: the legs stay where they are
 
     def close(self) -> None:
         if self._state == "closed" and self.network is None:
@@ -488,7 +513,12 @@ class CanBackend(Backend):
         if self.group is not None:
             out["drive_send_errors"] = self.group.send_errors
         if self.twin and self.plant is not None:
-            out["max_constraint_gap_m"] = getattr(self.plant, "max_gap_m", None)
+            # The sim backend's twin figures under its keys (saturation, gap, forces).
+            twin_summary = getattr(self.plant, "summary", None)
+            out.update(twin_summary() if callable(twin_summary)
+                       else {"max_constraint_gap_m": getattr(self.plant, "max_gap_m", None)})
+            out["drive_peak_load_n"] = {str(n): v for n, v in self.group.peak_loads_n().items()} \
+                if self.group is not None else None
         return out
 
     def summary(self) -> dict[str, Any]:

@@ -22,8 +22,15 @@ def servo_calibration(config: Config) -> Any:
 
 
 def make_plant(config: Config, platform: Platform, *, twin: bool,
-               start_stroke_m: Sequence[float] | None = None, n_axes: int = 6) -> Any:
-    """The plant of the drives (the twin: six legs); it imports pybullet only when asked."""
+               start_stroke_m: Sequence[float] | None = None, n_axes: int = 6,
+               gui: bool = False, snapshot_dir: str | None = None) -> Any:
+    """The plant of the drives (the twin: six legs); it imports pybullet only when asked.
+
+    The twin's servo averages its command over one PWM frame and has the config's
+    ``[actuator] time_constant_s`` (:mod:`sim.servo`); ``gui`` opens
+    PyBullet's window (refused without a display, as on ``--backend sim``) and
+    ``snapshot_dir`` is where :meth:`sim.plant.TwinPlant.snapshot` writes its PNGs.
+    """
     from firmware_proto import LeadScrewPlant
     from firmware_proto.plant import ActuatorSpec
 
@@ -33,7 +40,8 @@ def make_plant(config: Config, platform: Platform, *, twin: bool,
         from sim.twin import Twin
 
         try:
-            return TwinPlant(Twin(config, platform), servo_time_constant_s=ActuatorSpec().time_constant_s)
+            return TwinPlant(Twin(config, platform, gui=gui), servo_time_constant_s=act.time_constant_s,
+                             command_average_s=1.0 / config.pwm.frequency_hz, snapshot_dir=snapshot_dir)
         except BackendError:
             raise
         except Exception as exc:  # pybullet raises plain errors for a failed load

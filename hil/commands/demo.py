@@ -4,8 +4,10 @@ The paper's ``test1-fit``, ``test2`` and ``spiral`` through the full chain on
 the best backend this install has (six virtual CiA 402 drives on an
 in-process CAN bus with the twin as their plant; else the twin; else the
 mirror), plus the paper's literal ``test1`` shown refused by pre-flight.
-Each run gets its telemetry, summary, plots (and CAN log or snapshot) in
-``--out``; a table at the end compares them.
+Each run gets its telemetry, summary, plots, the CAN log (on ``can``) and the
+twin's snapshots ``twin_start.png`` / ``twin_end.png`` (wherever the twin runs:
+``sim``, or ``can`` with the twin as the drives' plant) in ``--out``; a table
+at the end compares them.
 """
 
 from __future__ import annotations
@@ -53,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
         args.backend, extra = best_backend()
         if extra.get("twin"):
             args.twin = True
-    args.snapshot = True
+    args.snapshot = True  # the twin's pictures in each run's folder (sim, and can + twin)
     print(f"demo: backend {args.backend}{' + twin' if getattr(args, 'twin', False) else ''}, "
           f"{args.clock} clock, output in {out}/")
     rate = tick_rate(args, config)

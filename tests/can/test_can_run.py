@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from hil.cli import main
-from hil.errors import EXIT_OK
+from hil.config import Config
+from hil.errors import EXIT_BACKEND, EXIT_OK, EXIT_USAGE
 from hil.reliability.faultbase import host_held_ms
 from tests.can.conftest import count_cycles, read_log
 
@@ -130,19 +131,70 @@ def test_run_test2_wall_clock(tmp_path: Path, channel: str) -> None:
     assert sum(1 for line in r.stdout.splitlines() if "ID:" in line) == len(read_log(out / "can.asc"))
 
 
-def test_run_with_the_twin_as_plant(tmp_path: Path, channel: str) -> None:
-    s, out = _run(tmp_path, channel, "--clock", "sim", "--twin", log="can.blf")
+def _png(path: Path) -> tuple[int, int, np.ndarray]:
+    """Width, height and pixels of a PNG, decoded by Pillow (not by the project's encoder)."""
+    from PIL import Image
+
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with Image.open(path) as img:
+        img.verify()
+    with Image.open(path) as img:
+        return img.width, img.height, np.asarray(img.convert("RGB"))
+
+
+def test_run_with_the_twin_as_plant(tmp_path: Path, channel: str, config: Config) -> None:
+    # What the demo runs when drives and twin are both present: can + twin, lockstep, snapshots.
+    s, out = _run(tmp_path, channel, "--clock", "sim", "--twin", "--snapshot", log="can.blf")
     b = s["backend_summary"]
     assert b["twin"] is True and s["faults"] == []
     _check_log(s, out, "can.blf")
     _check_tracking(s, out)
-    # The twin's loads come back: the legs carry the platform (34 kg), unsaturated, close
-    # to the rigid-body model's forces for the same motion.
-    assert s["peak_leg_force_n"] is not None and s["force_saturated_ticks"] == 0
-    assert abs(s["peak_leg_force_n"] - s["peak_leg_force_model_n"]) < 0.25 * s["peak_leg_force_model_n"]
+    # The twin's pictures, at enable and at disable, in the run's folder.
+    assert b["snapshots"] == [str(out / "twin_start.png"), str(out / "twin_end.png")]
+    for name in ("twin_start.png", "twin_end.png"):
+        w, h, pixels = _png(out / name)
+        assert (w, h) == (config.sim.snapshot_width_px, config.sim.snapshot_height_px)
+        assert len(np.unique(pixels.reshape(-1, 3), axis=0)) > 10  # something drawn
+    # The twin's loads come back: the legs carry the platform (34 kg), unsaturated, and
+    # moving smoothly their forces are the rigid-body model's and the sim backend's.
+    assert s["force_saturated_ticks"] == 0
+    assert b["saturated"] is False and b["saturation_steps"] == [0] * 6 and b["stall_steps"] == [0] * 6
+    assert b["servo_input"] == "demand"
+    assert b["servo_time_constant_s"] == config.actuator.time_constant_s  # the config's, not a default
+    model = s["peak_leg_force_model_n"]
+    assert abs(s["peak_leg_force_n"] - model) < 0.03 * model
+    # ... at every physics step too, not only where the drives sample at SYNC.
+    assert abs(b["peak_force_n"] - model) < 0.03 * model
+    assert main(["run", "test2", "--backend", "sim", "--clock", "sim", "--out", str(tmp_path / "sim"),
+                 "--quiet"]) == EXIT_OK
+    sim = json.loads((tmp_path / "sim" / "summary.json").read_text())
+    assert abs(s["peak_leg_force_n"] - sim["peak_leg_force_n"]) < 0.03 * sim["peak_leg_force_n"]
+    # Each drive read its leg's load: the largest of them is the twin's largest motor force.
+    assert max(b["drive_peak_load_n"].values()) == pytest.approx(b["peak_force_n"], rel=0.2)
     assert b["max_constraint_gap_m"] < 1e-3
     with (out / "telemetry.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     # The body's own pose (the twin's) agrees with the pose FK finds from the TPDO lengths.
     worst = max(abs(float(r["body_x_m"]) - float(r["meas_x_m"])) for r in rows[10:])
     assert worst < 1e-3
+    # Home is within a millimetre of the retracted stop: loads there are unknown.
+    assert all(rows[0][f"force{i}_n"] == "" for i in range(1, 7))
+
+
+def test_twin_window_needs_a_display(tmp_path: Path, channel: str, monkeypatch: pytest.MonkeyPatch,
+                                     capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    args = ["run", "test2", "--clock", "sim", "--gui", "--quiet"]
+    out = tmp_path / "gui"
+    assert main([*args, "--out", str(out), "--backend", "can", "--channel", channel,
+                 "--twin"]) == EXIT_BACKEND
+    can_line = capsys.readouterr().err.strip().splitlines()
+    assert main([*args, "--backend", "sim"]) == EXIT_BACKEND
+    sim_line = capsys.readouterr().err.strip().splitlines()
+    # One line, the same as the sim backend's, and nothing moved.
+    assert can_line == sim_line and len(can_line) == 1 and "needs a display" in can_line[0]
+    assert json.loads((out / "summary.json").read_text())["ticks"] == 0
+    # Without the twin there is no window to open: refused as bad input.
+    assert main([*args, "--backend", "can", "--channel", channel]) == EXIT_USAGE
+    assert "--twin" in capsys.readouterr().err

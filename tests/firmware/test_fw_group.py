@@ -7,6 +7,7 @@ import uuid
 from collections.abc import Iterator, Sequence
 
 import can
+import numpy as np
 import pytest
 
 from firmware_proto import DriveGroup, LeadScrewPlant, Plant, State402, frames, parse_nodes
@@ -133,6 +134,56 @@ def test_any_plant_fits_the_seam(buses: tuple[can.BusABC, can.BusABC]) -> None:
         group.step(DT)
     assert plant.targets == [pytest.approx(0.095)] * 6  # 1.5 ms pulse = mid stroke
     assert plant.steps > 25
+
+
+class LoadedPlant(RecordingPlant):
+    """Records every cycle's targets; each axis carries its own load."""
+
+    def __init__(self, servo_input: str) -> None:
+        super().__init__()
+        self.servo_input = servo_input
+        self.history: list[list[float | None]] = []
+
+    def set_targets(self, positions_m: Sequence[float | None]) -> None:
+        super().set_targets(positions_m)
+        self.history.append(list(positions_m))
+
+    def forces_n(self) -> list[float]:
+        return [10.0 * (i + 1) for i in range(6)]
+
+
+def _ramp_through(plant: LoadedPlant, buses: tuple[can.BusABC, can.BusABC]) -> DriveGroup:
+    drives_bus, master = buses
+    group = DriveGroup(drives_bus, NODES, plant=plant)
+    _enable(group, master, [95000] * 6)
+    plant.history.clear()
+    for k in range(1, 11):  # 0.1 m/s: 1 mm per 10 ms SYNC period
+        _cycle(group, master, 0x0F, [95000 + 1000 * k] * 6)
+    return group
+
+
+def test_plant_takes_the_pulse_or_the_demand(buses: tuple[can.BusABC, can.BusABC]) -> None:
+    # The default: the 50 Hz frame's pulse, a staircase that steps once per 20 ms.
+    pulse = LoadedPlant("pulse")
+    _ramp_through(pulse, buses)
+    seen = np.array([h[0] for h in pulse.history], dtype=np.float64)
+    assert np.count_nonzero(np.diff(seen)) <= len(seen) / 20 + 1
+    # "demand": the drive's interpolated demand every cycle, the same mapping (1 um steps).
+    channel = f"fw-group-{uuid.uuid4().hex}"
+    with can.Bus(interface="virtual", channel=channel) as a, \
+            can.Bus(interface="virtual", channel=channel) as b:
+        demand = LoadedPlant("demand")
+        group = _ramp_through(demand, (a, b))
+        seen = np.array([h[0] for h in demand.history], dtype=np.float64)
+        assert np.all(np.diff(seen)[:-1] > 0)  # moves every cycle of the ramp
+        assert np.abs(np.diff(seen)).max() <= 1000 / CYCLE / 1e6 + 1e-9
+        drive = group.drives[1]
+        assert seen[-1] == pytest.approx(drive.core.demand_counts / 1e6, abs=1e-9)
+        # Loads go the other way: every drive read its own axis's.
+        assert group.loads_n() == {n: 10.0 * i for i, n in enumerate(NODES, 1)}
+        assert drive.report()["peak_load_n"] == 10.0 and drive.report()["state"] == "OPERATION_ENABLED"
+    with pytest.raises(ValueError, match="servo_input"):
+        DriveGroup(buses[0], NODES, plant=LoadedPlant("step"))
 
 
 def test_lead_screw_plant_limits() -> None:

@@ -19,7 +19,7 @@ from hil.kinematics import inverse_kinematics
 from hil.statics import MassModel, static_leg_forces
 from sim.backend import SimBackend
 from sim.scenarios import drive, rise_then, smoothstep
-from sim.twin import STOP_CLEARANCE_M, Twin
+from sim.twin import FORCE_UNKNOWN_BAND_M, STOP_CLEARANCE_M, Twin
 
 
 def test_home_is_all_zero_and_closed(leg_config: Config, leg_platform: Platform) -> None:
@@ -41,7 +41,13 @@ def test_home_is_all_zero_and_closed(leg_config: Config, leg_platform: Platform)
         np.testing.assert_allclose(twin.tip_positions_from_links_m(), twin.tip_positions_m(),
                                    atol=5e-8)
         assert np.abs(twin.passive_angles_rad()).max() < 1e-4
-        assert twin.forces_known().all()
+        # Home is within a millimetre of the stop: its loads are reported unknown.
+        assert not twin.forces_known().any()
+        for stroke, known in ((0.9 * FORCE_UNKNOWN_BAND_M, False), (1.1 * FORCE_UNKNOWN_BAND_M, True),
+                              (leg_config.actuator.stroke_m - 0.9 * FORCE_UNKNOWN_BAND_M, False)):
+            twin.set_targets(np.full(6, stroke))
+            twin.step(2.0)  # up to 0.1 m/s
+            assert (twin.forces_known() == known).all(), stroke
     finally:
         twin.close()
 
@@ -267,7 +273,7 @@ def test_twin_as_the_drives_plant(leg_config: Config, leg_platform: Platform) ->
     twin = Twin(leg_config, leg_platform)
     try:
         plant = TwinPlant(twin)
-        assert isinstance(plant, Plant)
+        assert isinstance(plant, Plant) and plant.servo_input == "demand"
         target = inverse_kinematics(leg_platform, leg_platform.neutral_pose)[0] \
             - leg_platform.home_leg_m
         plant.set_targets([float(v) for v in target])
@@ -279,17 +285,60 @@ def test_twin_as_the_drives_plant(leg_config: Config, leg_platform: Platform) ->
         want = static_leg_forces(leg_platform, MassModel.from_config(leg_config),
                                  leg_platform.neutral_pose)[0]
         np.testing.assert_allclose(plant.forces_n(), want, rtol=1e-3)
+        assert plant.reading.forces_n == pytest.approx(plant.forces_n())
         # Unpowered legs (None) stay put under a top 250 N could not hold...
         pb.changeDynamics(twin.top_id, -1, mass=250.0, physicsClientId=twin._cid)
         plant.set_targets([None] * 6)
         plant.step(0.5)
         np.testing.assert_allclose(plant.positions_m(), target, atol=1e-7)
-        assert min(plant.forces_n()) > 300.0
+        heavy = min(plant.forces_n())
+        assert heavy > 300.0
         assert not twin.saturated().any()
-        # ... which driven legs cannot: they saturate and sag.
-        plant.set_targets([float(v) for v in target])
-        plant.step(0.2)
-        assert twin.saturated().all()
-        assert max(np.asarray(target) - np.asarray(plant.positions_m())) > 0.01
+        # ... nor can driven ones lift it: they stall, and the self-locking screws hold
+        # them where they are rather than let the top push them down.
+        up = [float(v) + 0.005 for v in target]
+        for _ in range(200):
+            plant.set_targets(up)
+            plant.step(0.001)
+        assert (plant.stall_steps > 0).all() and plant.summary()["saturated"] is True
+        np.testing.assert_allclose(plant.positions_m(), target, atol=1e-7)
+        assert min(plant.forces_n()) == pytest.approx(heavy, rel=1e-3)
+        # Light again, the load is within the motors' force: the legs move on.
+        pb.changeDynamics(twin.top_id, -1, mass=34.0, physicsClientId=twin._cid)
+        stalled = plant.stall_steps.copy()
+        for _ in range(300):
+            plant.set_targets(up)
+            plant.step(0.001)
+        np.testing.assert_allclose(plant.positions_m(), up, atol=1e-9)
+        assert (plant.stall_steps - stalled).max() <= 1
+        assert max(plant.forces_n()) < leg_config.actuator.max_force_n
+    finally:
+        twin.close()
+
+
+def test_twin_plant_servo_follows_the_demand_smoothly(leg_config: Config,
+                                                      leg_platform: Platform) -> None:
+    # The drives' demand, linear between 50 Hz SYNCs, through the config's servo: the legs'
+    # velocity never jumps, so the loads stay the statics plus a smooth inertial part.
+    from sim.plant import TwinPlant
+
+    twin = Twin(leg_config, leg_platform)
+    try:
+        plant = TwinPlant(twin, leg_config.actuator.time_constant_s, command_average_s=0.02)
+        start = inverse_kinematics(leg_platform, leg_platform.neutral_pose)[0] \
+            - leg_platform.home_leg_m
+        plant.set_targets([float(v) for v in start])
+        for _ in range(2000):
+            plant.step(0.001)
+        speeds: list[np.ndarray] = []
+        for n in range(1, 1001):  # a 0.05 m/s ramp of every leg, at the drives' pace
+            k = (n - 1) // 20
+            demand = start + 0.05 * 0.02 * (k + ((n - 1) % 20 + 1) / 20)
+            plant.set_targets([float(v) for v in demand])
+            plant.step(0.001)
+            speeds.append(twin.velocities_m_s())
+        v = np.array(speeds)[500:]
+        assert np.abs(v - 0.05).max() < 1e-6
+        assert np.abs(plant.positions_m() - (demand - 0.05 * plant.latency_s)).max() < 1e-6
     finally:
         twin.close()
