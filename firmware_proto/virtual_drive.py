@@ -68,7 +68,7 @@ class VirtualDrive:
         return self.core.pop_tx()
 
     def sense_load(self, load_n: float) -> None:
-        """The axial force on this drive's actuator now (N, + = compressive)."""
+        """The axial force on this drive's actuator now (N, + = compressive; NaN: unknown)."""
         self.load_n = float(load_n)
         if math.isfinite(self.load_n):
             self.peak_load_n = max(self.peak_load_n, abs(self.load_n))
@@ -95,7 +95,8 @@ class VirtualDrive:
         """The drive as it is now: 402 state, error code, pulse and load."""
         return {"node": self.node_id, "state": self.state.name,
                 "error_code": f"0x{self.core.read(0x603F):04X}", "pulse_ns": self.core.pulse_ns,
-                "load_n": self.load_n, "peak_load_n": self.peak_load_n}
+                "load_n": self.load_n if math.isfinite(self.load_n) else None,
+                "peak_load_n": self.peak_load_n}
 
     @property
     def state(self) -> State402:

@@ -26,6 +26,7 @@ ahead; it moves again once the load it has to push against is below the limit.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -168,12 +169,14 @@ class TwinPlant:
         return [float(v) for v in self.twin.strokes_m()]
 
     def forces_n(self) -> list[float]:
-        """Motor force per leg (+ = pushing, i.e. carrying a compressive load).
+        """The load each drive reads from its motor (+ = pushing, carrying a compressive load).
 
-        What the drive's own motor applies, known everywhere; at a stop it is not
-        the leg's load (``reading.forces_n`` says None there).
+        NaN within the unknown band of an end stop (1 mm), as in ``reading.forces_n``:
+        there the motor and the stop share the load arbitrarily, and a drive's
+        current would say nothing about the leg.
         """
-        return [float(v) for v in self.twin.forces_n()]
+        known = self.twin.forces_known()
+        return [float(v) if known[i] else math.nan for i, v in enumerate(self.twin.forces_n())]
 
     def snapshot(self, tag: str) -> str | None:
         """``twin_<tag>.png`` in the snapshot folder, if one was given; its path."""

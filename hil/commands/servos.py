@@ -83,14 +83,15 @@ def run(args: argparse.Namespace) -> int:
 
 
 def final_report(group: Any, uptime_s: float) -> dict[str, Any]:
-    """The drives as they ended: state, error code (0x603F) and pulse per node; the twin's loads."""
+    """The drives as they ended: state, error code (0x603F), pulse and load per node; the twin's."""
     out: dict[str, Any] = {
         "uptime_s": uptime_s,
         "frames_in": group.frames_in,
         "send_errors": group.send_errors,
         "tick_late_max_ms": 1000.0 * group.late_max_s,
-        "nodes": {str(n): {"state": d.state.name, "error_code": f"0x{d.core.read(0x603F):04X}",
-                           "pulse_ns": d.core.pulse_ns} for n, d in group.drives.items()},
+        # state, error code, pulse, and the leg's load as the drive last read it
+        "nodes": {str(n): {k: v for k, v in d.report().items() if k != "node"}
+                  for n, d in group.drives.items()},
         "positions_m": group.plant.positions_m(),
     }
     twin = getattr(group.plant, "twin", None)

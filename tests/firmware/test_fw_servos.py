@@ -66,6 +66,8 @@ def test_servos_moving_the_twin_report_their_end(tmp_path: Path) -> None:
     assert {n["state"] for n in rep["nodes"].values()} == {"SWITCH_ON_DISABLED"}
     assert {n["error_code"] for n in rep["nodes"].values()} == {"0x0000"}
     assert all(n["pulse_ns"] == 0 for n in rep["nodes"].values())
+    # The twin's load came back to each drive: unknown at home, on the end stop (docs/twin.md).
+    assert all("load_n" in n and n["load_n"] is None for n in rep["nodes"].values())
     assert 0.3 < rep["twin"]["time_s"] < 5.0 and rep["twin"]["max_constraint_gap_m"] < 1e-4
     assert max(abs(p) for p in rep["positions_m"]) < 1e-3
 
