@@ -2,6 +2,10 @@
 
 * planning time per segment (random rest-to-rest moves, seeded),
 * sampling cost per tick (``sample``, ``sample_many``, ``Follower.update``),
+* the follower on a 30 mm, 0.5 Hz circle (with 0.1 rad of yaw), fed positions
+  only (the timed run) and full states: jumps, modes, and after start-up the
+  peak output jerk against the target's (the worst coordinate's ratio) and the
+  tracking error,
 * the paper's method (leg lengths stepped linearly at 50 Hz) against this
   planner on ``test2``: peak leg speed, acceleration and jerk by finite
   differences of the commanded leg lengths at the same 50 Hz.
@@ -23,6 +27,8 @@ from trajectories.planner import plan_move
 from trajectories.streaming import Follower
 
 BENCH_SEED = 20240603
+# Ticks of start-up (from rest onto the moving target) left out of the follower's figures.
+FOLLOW_SETTLE_TICKS = 100
 
 
 def _percentiles_us(samples_ns: list[int]) -> dict[str, float]:
@@ -41,6 +47,48 @@ def _peaks(lengths: np.ndarray[Any, Any], rate_hz: float) -> dict[str, float]:
         "peak_leg_speed_m_s": float(np.abs(v).max()),
         "peak_leg_acceleration_m_s2": float(np.abs(a).max()),
         "peak_leg_jerk_m_s3": float(np.abs(j).max()),
+    }
+
+
+def _circle(neutral: np.ndarray[Any, Any], t: float) -> tuple[np.ndarray[Any, Any], ...]:
+    w = 2 * math.pi * 0.5
+    c, s = math.cos(w * t), math.sin(w * t)
+    pos = neutral + np.array([0.03 * c - 0.03, 0.03 * s, 0.0, 0.0, 0.0, 0.1 * s])
+    vel = np.array([-0.03 * w * s, 0.03 * w * c, 0.0, 0.0, 0.0, 0.1 * w * c])
+    acc = np.array([-0.03 * w * w * c, -0.03 * w * w * s, 0.0, 0.0, 0.0, -0.1 * w * w * s])
+    return pos, vel, acc
+
+
+def _follow(
+    config: Any, platform: Platform, ticks: int, rate_hz: float, *, with_state: bool
+) -> dict[str, Any]:
+    neutral = platform.neutral_pose
+    follower = Follower(config, platform, rate_hz, neutral)
+    follow_ns = []
+    out, aims = [], []
+    for k in range(ticks):
+        pos, vel, acc = _circle(neutral, k / rate_hz)
+        t0 = time.perf_counter_ns()
+        state = follower.update(pos, vel, acc) if with_state else follower.update(pos)
+        follow_ns.append(time.perf_counter_ns() - t0)
+        out.append(state[0])
+        aims.append(_circle(neutral, (k + 1) / rate_hz)[0])
+    settle = min(FOLLOW_SETTLE_TICKS, ticks // 2)  # a short run keeps half of itself
+    poses = np.array(out)[settle:]
+    target = np.array(aims)[settle:]
+    j_out = np.abs(np.diff(poses, 3, axis=0)).max(axis=0) * rate_hz**3
+    j_target = np.abs(np.diff(target, 3, axis=0)).max(axis=0) * rate_hz**3
+    moving = j_target > 0
+    err = np.abs(poses - target).max(axis=0)
+    return {
+        **_percentiles_us(follow_ns),
+        "jumps": follower.jumps,
+        "modes": dict(follower.mode_counts),
+        "peak_jerk_vs_target": float((j_out[moving] / j_target[moving]).max()),
+        "peak_yaw_jerk_rad_s3": float(j_out[5]),
+        "target_peak_yaw_jerk_rad_s3": float(j_target[5]),
+        "max_error_mm": float(err[:3].max() * 1000.0),
+        "max_error_mrad": float(err[3:].max() * 1000.0),
     }
 
 
@@ -83,17 +131,6 @@ def run_bench(
     test2.sample_many(np.asarray(times))
     many_us = (time.perf_counter_ns() - t0) / 1000.0 / len(times)
 
-    follower = Follower(config, platform, rate_hz, neutral)
-    follow_ns = []
-    for k in range(ticks):
-        t = k / rate_hz
-        w = 2 * math.pi * 0.5
-        target = neutral + np.array([0.03 * math.cos(w * t) - 0.03, 0.03 * math.sin(w * t),
-                                     0.0, 0.0, 0.0, 0.1 * math.sin(w * t)])
-        t0 = time.perf_counter_ns()
-        follower.update(target)
-        follow_ns.append(time.perf_counter_ns() - t0)
-
     # The paper's method and this planner on test2, both as 50 Hz leg commands.
     paper_rate = 50.0
     seq = shipped_sequence("test2", platform)
@@ -111,11 +148,8 @@ def run_bench(
             "sample": _percentiles_us(sample_ns),
             "sample_many_mean": many_us,
         },
-        "follower_us_per_tick": {
-            **_percentiles_us(follow_ns),
-            "jumps": follower.jumps,
-            "modes": dict(follower.mode_counts),
-        },
+        "follower_us_per_tick": _follow(config, platform, ticks, rate_hz, with_state=False),
+        "follower_full_state": _follow(config, platform, ticks, rate_hz, with_state=True),
         "test2_paper_vs_planner_50hz": {
             "paper_linear_legs": _peaks(paper_legs, paper_rate),
             "ruckig_planner": _peaks(planner_legs, paper_rate),

@@ -2,10 +2,21 @@
 
 The source gives a target pose each tick and, where it has them, its velocity
 and acceleration; missing ones are estimated by differencing successive
-targets. The follower aims at the target's state one tick ahead (so a
-consistent feed is met exactly), and every target is checked against the
-workspace first: one outside is replaced by the last reachable pose on the way
-from the present pose toward it, at rest, and never passed on.
+targets. The follower aims at the target's state one tick ahead, planned
+relative to the target's own extrapolated motion (``trajectories.relative``),
+so a consistent feed is followed with the target's own jerk. Every target is
+checked against the workspace first: one outside is replaced by the last
+reachable pose on the way from the present pose toward it, at rest, and never
+passed on.
+
+A *jump* is a plan that breaks the previous one's promise: each plan says when
+the follower will be back on the target's extrapolation, and a target that
+keeps to its extrapolation keeps that time, one tick less each tick. A plan
+ending more than ``jump_ticks`` ticks later than promised means the target's
+state moved (a step, a glitch, an inconsistent feed) or Ruckig's
+synchronisation leapt into a blocked interval (the community build does when
+a synchronised plan chases a target that moves every cycle); that tick flies
+the plan with each coordinate on its own, which cannot wait on a detour.
 
 A reachable target is not enough near the boundary: moving toward it, the
 jerk-limited stop there overshoots it. So each tick's next state is accepted
@@ -21,10 +32,12 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from hil.errors import PlanningError
 from hil.geometry import Platform
 from hil.workspace import evaluate, require_reachable
 from trajectories.planner import DOFS, check_rate, finite_vector
-from trajectories.tracking import Step, Tracker
+from trajectories.relative import MIN_TICKS, RelativePlanner
+from trajectories.tracking import Tracker
 from trajectories.trajectory import State, state_at
 
 Array = npt.NDArray[np.float64]
@@ -60,10 +73,14 @@ class Follower:
 
     ``update`` advances one tick (``1/rate_hz``) and returns the commanded pose,
     velocity and acceleration for the end of that tick. ``jumps`` counts ticks
-    on which Ruckig's one-tick plan to the target state was far longer than a
-    tick (a detour) and was replaced (``mode_counts`` says by what);
-    ``clamped`` counts targets outside the workspace; ``braked`` counts ticks
-    spent braking because the planned next state could not have stopped inside.
+    whose plan ended more than ``jump_ticks`` ticks later than the previous
+    plan had promised; ``mode_counts`` says how each tick was planned:
+    ``state`` (relative to the target), ``unsynced`` (a jump: each coordinate
+    on its own), ``absolute`` (the relative plan's next state would have broken
+    a limit: planned straight to the target, ``Tracker.step``), ``rest`` (a
+    clamped target) and ``brake``. ``clamped`` counts targets outside the
+    workspace; ``braked`` counts ticks spent braking because the planned next
+    state could not have stopped inside.
     """
 
     def __init__(
@@ -83,6 +100,8 @@ class Follower:
         self.tracker = Tracker(
             config.planner, rate_hz, jump_ticks=jump_ticks, time_constant_s=time_constant_s
         )
+        self.jump_ticks = jump_ticks  # validated by Tracker
+        self.relative = RelativePlanner(config.planner, rate_hz)
         pose = finite_vector(initial_pose, "initial pose")
         require_reachable(platform, pose)
         self.pose = pose
@@ -94,6 +113,9 @@ class Follower:
         self.ticks = 0
         self.last_mode = "rest"
         self.mode_counts: dict[str, int] = {}
+        # When the last relative plan said the follower would be back on the target,
+        # counted from now; None when there is no promise to hold a plan to.
+        self.promised_s: float | None = None
         self._prev_pos: Array | None = None
         self._prev_vel: Array | None = None
 
@@ -111,13 +133,42 @@ class Follower:
 
     def _estimate(
         self, pos: Array, vel: Array | None, acc: Array | None
-    ) -> tuple[Array, Array]:
+    ) -> tuple[Array, Array, bool]:
+        """The target's velocity and acceleration, and whether both rest on enough targets."""
+        complete = True
         if vel is None:
+            complete = self._prev_pos is not None
             vel = np.zeros(DOFS) if self._prev_pos is None else (pos - self._prev_pos) / self.dt
         if acc is None:
+            complete = complete and self._prev_vel is not None
             acc = np.zeros(DOFS) if self._prev_vel is None else (vel - self._prev_vel) / self.dt
         self._prev_pos, self._prev_vel = pos, vel
-        return vel, acc
+        return vel, acc, complete
+
+    def _follow(self, here: State, target: State) -> tuple[State, str, float | None]:
+        """The next state toward a reachable target, the mode, and the plan's promise."""
+        pos, vel, acc = target
+        tv, ta = self.relative.feasible(vel, acc)
+        # An extrapolated aim is closed on over a few ticks; the source's own state
+        # for the end of the tick (a planned move) is met at once (relative.py).
+        min_ticks = MIN_TICKS if self.predict else 1.0
+        try:
+            plan = self.relative.plan(here, (pos, tv, ta), min_ticks=min_ticks)
+            mode = "state"
+            promised = self.promised_s
+            if promised is not None and plan.duration_s > (
+                max(promised, min_ticks * self.dt) + self.jump_ticks * self.dt
+            ):
+                self.jumps += 1
+                plan = self.relative.plan(here, (pos, tv, ta), min_ticks=min_ticks,
+                                          synchronized=False)
+                mode = "unsynced"
+            if self.relative.within_limits(plan.next_state):
+                return plan.next_state, mode, plan.duration_s - self.dt
+        except PlanningError:
+            pass
+        step = self.tracker.step(here, target)
+        return state_at(step.traj, self.dt), "absolute", None
 
     def update(
         self, target_pose: object, target_vel: object = None, target_acc: object = None
@@ -125,27 +176,27 @@ class Follower:
         pos = finite_vector(target_pose, "target pose")
         vel_in = None if target_vel is None else finite_vector(target_vel, "target velocity")
         acc_in = None if target_acc is None else finite_vector(target_acc, "target acceleration")
-        vel, acc = self._estimate(pos, vel_in, acc_in)
+        vel, acc, complete = self._estimate(pos, vel_in, acc_in)
         if self.predict:
             pos = pos + vel * self.dt + 0.5 * acc * self.dt**2
             vel = vel + acc * self.dt
         here = (self.pose, self.vel, self.acc)
         reachable, was_clamped = clamp_to_workspace(self.platform, self.pose, pos)
-        step: Step
+        promise: float | None = None
         if was_clamped:
             self.clamped += 1
             step = self.tracker.rest(here, reachable)
+            nxt, mode = state_at(step.traj, self.dt), step.mode
         else:
-            step = self.tracker.step(here, (pos, vel, acc))
-            if step.mode != "state":
-                self.jumps += 1
-        nxt = state_at(step.traj, self.dt)
+            nxt, mode, promise = self._follow(here, (pos, vel, acc))
         if not self.can_stop_inside(nxt):
             self.braked += 1
             step = self.tracker.brake(here)
-            nxt = state_at(step.traj, self.dt)
+            nxt, mode, promise = state_at(step.traj, self.dt), step.mode, None
+        # A promise made on a half-filled estimate would judge the first full one.
+        self.promised_s = promise if complete else None
         self.pose, self.vel, self.acc = nxt
-        self.last_mode = step.mode
-        self.mode_counts[step.mode] = self.mode_counts.get(step.mode, 0) + 1
+        self.last_mode = mode
+        self.mode_counts[mode] = self.mode_counts.get(mode, 0) + 1
         self.ticks += 1
         return self.state
