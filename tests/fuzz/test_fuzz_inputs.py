@@ -1,9 +1,13 @@
-"""Fuzzing every file and argument path of the Python side: documented errors only, nothing past the guard."""
+"""Fuzzing the file inputs of the Python side (configs, sequences, pose CSVs, run
+directories, signing keys) and the guard: documented errors only, nothing past the guard.
+Command-line arguments: tests/fuzz/test_fuzz_cli.py."""
 
 from __future__ import annotations
 
 import contextlib
+import csv
 import math
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -11,11 +15,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hil.cli import main
 from hil.config import Config, config_from_mapping, load_config
-from hil.errors import StewartError
+from hil.errors import EXIT_USAGE, InputError, StewartError
 from hil.geometry import Platform
 from hil.guard import Guard, GuardViolation
+from hil.mavlink.signing import load_signing_key
+from tests.fuzz.clirun import check_documented, run_cli
 from trajectories import library
 
 SECTIONS = {
@@ -101,24 +106,6 @@ def test_sequence_files_plan_or_refuse(tmp_path: Path, text: str) -> None:
     assert np.isfinite(pose).all()
 
 
-argv_words = st.sampled_from([
-    "ik", "fk", "check", "run", "plot", "sizing", "--pose", "--legs", "--degrees", "--euler",
-    "xyz", "zyx", "--json", "--rate", "0", "-1", "50", "1e9", "nan", "--clock", "sim", "wall",
-    "test1", "test2", "spiral", "nope", "0,0,0.1,0,0,0", "0,0,nan,0,0,0", "1,2,3", "--dof", "3",
-    "--config", "/nonexistent", "--backend", "mirror", "bogus", "--poses", "--out",
-])
-
-
-@given(st.lists(argv_words, max_size=6))
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-def test_cli_arguments_never_raise(tmp_path: Path, argv: list[str]) -> None:
-    # Runs are forced onto the stepped clock and a scratch directory: nothing real moves.
-    if "run" in argv:
-        argv = [*argv, "--clock", "sim", "--out", str(tmp_path / "r"), "--quiet"]
-    code = main(argv)
-    assert isinstance(code, int) and 0 <= code <= 5
-
-
 @given(
     st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), min_size=6, max_size=6),
     st.lists(st.floats(-0.5, 0.5), min_size=6, max_size=6),
@@ -144,3 +131,116 @@ def test_known_bad_configs(tmp_path: Path, bad: str) -> None:
         return
     with pytest.raises(StewartError):
         load_config(p)
+
+
+# --- files the commands read, through the command line ----------------------------------
+
+cells = st.one_of(st.floats(allow_nan=True, allow_infinity=True).map(repr), st.integers().map(str),
+                  st.sampled_from(["", " ", "nan", "inf", "-inf", "1e999", "x", "#", '"', "0x10",
+                                   "1_0", "\ufeff0", "١"]),
+                  st.text(max_size=6))
+
+
+@st.composite
+def csv_texts(draw: st.DrawFn, header: list[str] | None = None) -> bytes:
+    """CSV as a user might hand it over: a header or not, ragged rows, odd cells, CRLF, a BOM,
+    a NUL; or plain bytes."""
+    if draw(st.integers(0, 5)) == 0:
+        return draw(st.binary(max_size=200))
+    rows = []
+    if header is not None or draw(st.booleans()):
+        names = header or ["x", "y", "z", "roll", "pitch", "yaw"]
+        rows.append(draw(st.lists(st.sampled_from(names), max_size=len(names) + 2)))
+    width = len(rows[0]) if rows and rows[0] else 6
+    for _ in range(draw(st.integers(0, 4))):
+        rows.append(draw(st.lists(cells, min_size=max(0, width - 2), max_size=width + 2)))
+    text = draw(st.sampled_from(["\n", "\r\n"])).join(",".join(r) for r in rows)
+    if draw(st.integers(0, 6)) == 0:
+        text = "\ufeff" + text
+    blob = text.encode("utf-8", "surrogatepass")
+    if draw(st.integers(0, 6)) == 0:
+        at = draw(st.integers(0, len(blob)))
+        blob = blob[:at] + b"\x00" + blob[at:]
+    return blob
+
+
+@given(csv_texts())
+@settings(max_examples=120, deadline=None)
+def test_pose_csv_files_give_lengths_or_one_line(blob: bytes) -> None:
+    check_documented(*run_cli(["ik", "--poses", "p.csv"], {"p.csv": blob}))
+
+
+TELEMETRY = ["t_s", "late_ms", "phase", "skipped", "cmd_x_m", "cmd_z_m", "meas_x_m",
+             "cmd_leg1_m", "meas_leg1_m", "pwm1_us"]
+summaries = st.one_of(
+    st.none(), st.binary(max_size=40),
+    st.sampled_from([b"{}", b"[]", b"null", b"3", b'"x"', b'{"trajectory": 3, "backend": null}',
+                     b'{"trajectory": "t"', b"\xff\xfe"]),
+)
+
+
+# Found by this fuzz, for the lead to fix (the minimal cases are pinned below).
+PLOT_READ = ("plot DIR reads telemetry.csv and summary.json unguarded: a file that is not "
+             "UTF-8 (UnicodeDecodeError), a row shorter than the phase column (IndexError), "
+             "a summary.json that is not JSON (JSONDecodeError), not an object "
+             "(AttributeError) or a directory (IsADirectoryError) raise instead of a "
+             "one-line refusal (hil/plots.py read_telemetry, plot_run)")
+CSV_FIELD = ("a CSV field over 131072 characters raises _csv.Error (csv's field size limit) "
+             "in ik --poses (hil/commands/common.py read_pose_csv) and plot (hil/plots.py)")
+
+
+@pytest.mark.xfail(strict=True, raises=(ValueError, IndexError, AttributeError, OSError),
+                   reason=PLOT_READ)
+@given(csv_texts(TELEMETRY), summaries)
+@settings(max_examples=40, deadline=None, report_multiple_bugs=False)
+def test_run_directories_plot_or_give_one_line(telemetry: bytes, summary: bytes | None) -> None:
+    files = {"run/telemetry.csv": telemetry}
+    if summary is not None:
+        files["run/summary.json"] = summary
+    check_documented(*run_cli(["plot", "run"], files))
+
+
+GOOD_TELEMETRY = b"t_s,late_ms\n0,1\n0.02,2\n"
+HUGE_FIELD = b"0," + b"1" * 200_000 + b"\n"
+
+
+def _xfail(reason: str, *raises: type[BaseException]) -> pytest.MarkDecorator:
+    return pytest.mark.xfail(strict=True, raises=raises, reason=reason)
+
+
+@pytest.mark.parametrize("argv,files", [
+    pytest.param(["plot", "run"], {"run/telemetry.csv": b"\x80"},
+                 marks=_xfail(PLOT_READ, UnicodeDecodeError), id="plot-not-utf8"),
+    pytest.param(["plot", "run"], {"run/telemetry.csv": b"t_s,phase\n0.0"},
+                 marks=_xfail(PLOT_READ, IndexError), id="plot-short-row"),
+    pytest.param(["plot", "run"], {"run/telemetry.csv": GOOD_TELEMETRY,
+                                   "run/summary.json": b'{"trajectory": "t"'},
+                 marks=_xfail(PLOT_READ, ValueError), id="plot-summary-not-json"),
+    pytest.param(["plot", "run"], {"run/telemetry.csv": GOOD_TELEMETRY, "run/summary.json": b"[]"},
+                 marks=_xfail(PLOT_READ, AttributeError), id="plot-summary-a-list"),
+    pytest.param(["plot", "run"], {"run/telemetry.csv": GOOD_TELEMETRY, "run/summary.json/x": b""},
+                 marks=_xfail(PLOT_READ, IsADirectoryError), id="plot-summary-a-directory"),
+    pytest.param(["plot", "run"], {"run/telemetry.csv": b"t_s,late_ms\n" + HUGE_FIELD},
+                 marks=_xfail(CSV_FIELD, csv.Error), id="plot-huge-field"),
+    pytest.param(["ik", "--poses", "p.csv"], {"p.csv": HUGE_FIELD},
+                 marks=_xfail(CSV_FIELD, csv.Error), id="ik-huge-field"),
+])
+def test_bad_files_are_refused_in_one_line(argv: list[str], files: dict[str, bytes]) -> None:
+    code, out, err, real = run_cli(argv, files)
+    check_documented(code, out, err, real)
+    assert code == EXIT_USAGE
+
+
+@given(st.one_of(st.binary(max_size=80), st.binary(min_size=32, max_size=32),
+                 st.text("0123456789abcdefABCDEF \n\t", min_size=60, max_size=70).map(str.encode)))
+@settings(max_examples=150)
+def test_signing_key_files_give_a_key_or_one_line(blob: bytes) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "k"
+        path.write_bytes(blob)
+        try:
+            key = load_signing_key(path)
+        except InputError as exc:
+            assert str(exc) and "\n" not in str(exc)
+            return
+    assert len(key) == 32
