@@ -253,6 +253,7 @@ class CanBackend(Backend):
                            heartbeat_period_s=self.cfg.heartbeat_period_s,
                            heartbeat_timeout_s=self.cfg.heartbeat_timeout_s,
                            tpdo_timeout_s=tpdo_timeout)
+        self.cycle.target_limits = (0, frames.counts(self.config.actuator.stroke_m))
         if self.drives == "inprocess":
             self._start_drives()
         if self.lockstep:
@@ -340,10 +341,12 @@ class CanBackend(Backend):
         pace = self._pacer()
         self._state = "enabling"  # from here a failure leaves some drives enabled: disable walks them down
         try:
+            limits = cycle.target_limits
             power.walk_to_enabled(cycle, self.ids, [self._enable_counts[n] for n in self.ids],
-                                  pace, self._events)
+                                  pace, self._events, limits)
             cycle.watch_emcy = True
-            held = power.hold_enabled(cycle, self.ids, math.ceil(self.cfg.ramp_in_s / self.period_s), pace)
+            held = power.hold_enabled(cycle, self.ids, math.ceil(self.cfg.ramp_in_s / self.period_s),
+                                      pace, limits)
         except CycleFault as fault:
             self._quick_stop(fault)
             raise BackendError(f"can: during enable: node {fault.node}: fault 0x{fault.code:04X} "
@@ -435,9 +438,7 @@ class CanBackend(Backend):
             return
         try:
             if self._state in ("enabling", "enabled", "faulted"):
-                targets = [cycle.last[n].position_counts if n in cycle.last else self._sent.get(n, 0)
-                           for n in self.ids]
-                power.walk_to_disabled(cycle, self.ids, targets, self._pacer())
+                power.walk_to_disabled(cycle, self.ids, cycle.hold_targets(), self._pacer())
             assert self.network is not None
             if self.lockstep:
                 self.network.after_send = self._answer_now

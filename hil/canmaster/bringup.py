@@ -151,8 +151,25 @@ def _write_if_present(node: canopen.RemoteNode, index: int, sub: int, value: int
     return True
 
 
+# A drive at home may read a few counts past its end (sensor noise, a stop's give): its
+# target is then the nearest end, inside the drive's own target = actual window (50 um).
+# Farther out is no position a leg can be at, whoever says so (a stray TPDO or SDO
+# answer is as good as any on the bus): the drive is refused, never sent there.
+AT_END_TOLERANCE_COUNTS = 20
+
+
+def enable_target(node: int, actual: int, limit_min: int, limit_max: int) -> int:
+    """The target to enable a drive at, from the position it reports: within the stroke."""
+    if not limit_min - AT_END_TOLERANCE_COUNTS <= actual <= limit_max + AT_END_TOLERANCE_COUNTS:
+        raise BackendError(
+            f"can: node {node} reports position {actual / 1000:.3f} mm, outside the stroke "
+            f"[{limit_min / 1000:g}, {limit_max / 1000:g}] mm: not enabled (a wrong drive, a "
+            f"wrong sensor, or a stray frame on the bus)")
+    return min(max(actual, limit_min), limit_max)
+
+
 def configure(node: canopen.RemoteNode, plan: DrivePlan) -> int:
-    """Configure one drive in PRE-OPERATIONAL; returns its actual position (counts)."""
+    """Configure one drive in PRE-OPERATIONAL; returns its target to enable at (counts)."""
     n = int(node.id or 0)
     sdo_write(node, od.HB_PRODUCER, 0, plan.heartbeat_ms, 2)
     _map_pdo(node, od.RPDO1_COMM, od.RPDO1_MAP, od.COB_RPDO1 + n, od.RPDO1_ENTRIES)
@@ -177,8 +194,9 @@ def configure(node: canopen.RemoteNode, plan: DrivePlan) -> int:
         raise BackendError(f"can: node {n}: mode switch to CSP failed: 0x6061 reads {shown}, not 8")
     sdo_write(node, od.HB_CONSUMER, 1, (plan.master_id << 16) | plan.consumer_ms, 4)
     actual = sdo_read(node, od.POSITION_ACTUAL, 0, 4, signed=True)
-    sdo_write(node, od.TARGET_POSITION, 0, actual, 4, signed=True)  # target = actual before enabling
-    return actual
+    target = enable_target(n, actual, plan.limit_min, plan.limit_max)
+    sdo_write(node, od.TARGET_POSITION, 0, target, 4, signed=True)  # target = actual before enabling
+    return target
 
 
 def start_nodes(network: MasterNetwork, cycle: Cycle, timeout_s: float) -> None:

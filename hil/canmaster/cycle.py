@@ -112,6 +112,9 @@ class Cycle:
         self._fault: CycleFault | None = None
         self._next_hb = 0.0
         self.last_targets: dict[int, int] = {}
+        # The stroke in counts, set by the backend: a target made from a measured position
+        # (to hold a drive where it is) is kept inside it, since a TPDO may claim anything.
+        self.target_limits: tuple[int, int] = (-(2**31), 2**31 - 1)
         for n, node in nodes.items():
             network.expect_length(od.COB_TPDO1 + n, od.PDO_BYTES)
             network.expect_length(od.COB_EMCY + n, 8)
@@ -352,11 +355,15 @@ class Cycle:
             self.raise_fault(CycleFault(n, CODE_GENERIC,
                                         f"statusword 0x{sw:04X}: {state.value} during motion"))
 
+    def hold_targets(self) -> list[int]:
+        """Every drive's last measured position as its target, inside ``target_limits``."""
+        lo, hi = self.target_limits
+        return [min(max(self.last[n].position_counts if n in self.last
+                        else self.last_targets.get(n, 0), lo), hi) for n in self.ids]
+
     def quick_stop(self) -> None:
         """Quick stop to every drive (RPDO, then the SYNC that applies it); no wait for answers."""
-        targets = [self.last[n].position_counts if n in self.last else self.last_targets.get(n, 0)
-                   for n in self.ids]
-        self._send_burst([od.CW_QUICK_STOP] * len(self.ids), targets)
+        self._send_burst([od.CW_QUICK_STOP] * len(self.ids), self.hold_targets())
         if self.lockstep:
             self._advance_lockstep()
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from hil.canmaster import objects as od
+from hil.canmaster.bringup import enable_target
 from hil.canmaster.cycle import Cycle
 from hil.errors import BackendError
 
@@ -29,8 +30,9 @@ def _emcy_text(cycle: Cycle, node: int) -> str | None:
 
 
 def walk_to_enabled(cycle: Cycle, ids: list[int], targets: list[int], pace: Pace,
-                    events: list[str]) -> None:
-    """Bring every drive to OPERATION ENABLED with its target at its actual position.
+                    events: list[str], limits: tuple[int, int]) -> None:
+    """Bring every drive to OPERATION ENABLED with its target at its actual position,
+    which must be inside ``limits`` (counts; :func:`bringup.enable_target`).
 
     A drive in FAULT gets a fault reset (a rising edge of bit 7, so the controlword
     drops back first), at most MAX_FAULT_RESETS times; each first fault is recorded
@@ -46,7 +48,7 @@ def walk_to_enabled(cycle: Cycle, ids: list[int], targets: list[int], pace: Pace
             return
         for i, n in enumerate(ids):
             s = states[n]
-            targets[i] = got[n].position_counts  # target = actual until enabled
+            targets[i] = enable_target(n, got[n].position_counts, *limits)  # = actual until enabled
             if s is od.State402.FAULT:
                 if cws[i] == od.CW_FAULT_RESET:
                     cws[i] = od.CW_DISABLE_VOLTAGE
@@ -67,10 +69,11 @@ def walk_to_enabled(cycle: Cycle, ids: list[int], targets: list[int], pace: Pace
     raise BackendError(f"can: not OPERATION ENABLED after {ENABLE_CYCLES} cycles: {bad}")
 
 
-def hold_enabled(cycle: Cycle, ids: list[int], cycles: int, pace: Pace) -> list[int]:
+def hold_enabled(cycle: Cycle, ids: list[int], cycles: int, pace: Pace,
+                 limits: tuple[int, int]) -> list[int]:
     """Hold the positions just reached for ``cycles`` cycles, then check that every drive
     follows the command (statusword bit 12). Returns the held targets."""
-    held = [cycle.last[n].position_counts for n in ids]
+    held = [enable_target(n, cycle.last[n].position_counts, *limits) for n in ids]
     got = cycle.last
     for _ in range(max(1, cycles)):
         pace()

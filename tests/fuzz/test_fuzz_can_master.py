@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import can
-import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -213,13 +212,16 @@ def backend(channel: str, wires: list[Wire], stray: can.BusABC, **wire: Any) -> 
 def run_ticks(b: CanBackend, bursts: list[list[can.Message]], wire: Wire | None) -> bool:
     """Enabled: a tick per burst; True if it ended in a DriveFault (after a quick stop)."""
     fb = b.enable()
+    # Hold where the drives were enabled, as the run loop would after its guard: inside the
+    # stroke, even when a stray TPDO made the measured position a few counts past an end.
+    hold = tuple(min(max(s, 0.0), CONFIG.actuator.stroke_m) for s in fb.stroke_m)
     t = 0.0
     for burst in bursts:
         for msg in burst:
             assert wire is not None
             wire.send_stray(msg)
         try:
-            b.write(Setpoint(t, fb.stroke_m, (0.0,) * 6, (1000.0,) * 6))
+            b.write(Setpoint(t, hold, (0.0,) * 6, (1000.0,) * 6))
             b.read()
         except DriveFault as exc:
             assert exc.node in (*CONFIG.can.node_ids, CONFIG.can.master_node_id)
@@ -247,13 +249,10 @@ def test_stray_frames_never_break_the_master(bursts: list[list[can.Message]]) ->
     assert all(0 <= x <= TOP for x in wires[0].master_targets())
 
 
-STRAY_TARGET = ("the CAN master takes the position a TPDO or an SDO answer claims as the "
-                "drive's actual one and sends it back as the target (RPDO1 / SDO 0x607A) "
-                "without checking it against [0, stroke]: a frame from any node on the bus "
-                "puts a target outside the stroke on the wire")
-# While that stands, the positions claimed to the master at bring-up stay inside the stroke
-# (the two xfail tests below pin the bug); make this ANY_POSITION once it is fixed.
-BRING_UP_POSITIONS = IN_STROKE
+# Found here: the master once sent back, as the enable target, whatever position a TPDO or
+# an SDO answer claimed (a stray frame put -5 mm on the wire). Now any position may be
+# claimed at bring-up; the master clamps a few counts past an end and refuses the rest.
+BRING_UP_POSITIONS = ANY_POSITION
 
 injections = st.dictionaries(
     # The master's n-th frame: about 225 bring the drives up (SDO, NMT), 55 more enable them.
@@ -301,8 +300,7 @@ def stray_once(match: Callable[[can.Message], bool], answer: can.Message
     return rule
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=STRAY_TARGET)
-def test_a_stray_tpdo_at_enable_becomes_the_target() -> None:
+def test_a_stray_tpdo_at_enable_never_becomes_a_target_outside_the_stroke() -> None:
     # Node 1 "operation enabled, following" at -1 um, ahead of the real TPDO of the first
     # enable cycle: the master enables node 1 with target -1 um (RPDO 0x201 0F00FFFFFFFF).
     tpdo1 = can.Message(arbitration_id=od.COB_TPDO1 + 1, is_extended_id=False,
@@ -311,8 +309,7 @@ def test_a_stray_tpdo_at_enable_becomes_the_target() -> None:
     assert all(0 <= x <= TOP for x in wire.master_targets()), min(wire.master_targets())
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=STRAY_TARGET)
-def test_a_stray_sdo_answer_for_the_position_becomes_the_target() -> None:
+def test_a_stray_sdo_answer_for_the_position_never_becomes_the_target() -> None:
     # An expedited upload answer "0x6064:00 = -5000" ahead of node 1's own: the master
     # writes 0x607A = -5000 by SDO and sends it by RPDO.
     answer = can.Message(arbitration_id=od.COB_SDO_TX + 1, is_extended_id=False,
