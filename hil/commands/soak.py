@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from typing import Any
 
 from hil import realtime
@@ -12,6 +13,7 @@ from hil.errors import EXIT_FAULT, EXIT_OK, InputError
 from hil.reliability import soakreport
 from hil.reliability.soak import plan_parts, run_part, soak_ok
 from hil.reliability.wallsoak import run_wall_part
+from hil.scheduler import check_rate
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -81,10 +83,16 @@ def run(args: argparse.Namespace) -> int:
         print(soakreport.table(soakreport.load_parts(args.table)), end="")
         return EXIT_OK
     config, platform = config_and_platform(args)
-    for key in ("sim_s", "sim_rate", "wall_s", "wall_rate"):
+    for key in ("sim_s", "sim_rate", "wall_s", "wall_rate", "can_rate"):
         v = getattr(args, key)
-        if not v > 0:
-            raise InputError(f"--{key.replace('_', '-')} {v!r}: must be > 0")
+        if key == "can_rate" and v is None:
+            continue  # the bus budget's highest rate
+        if not (math.isfinite(v) and v > 0):
+            raise InputError(f"--{key.replace('_', '-')} {v!r}: must be a finite number > 0")
+    for key in ("sim_rate", "wall_rate", "can_rate"):
+        v = getattr(args, key)
+        if v is not None:
+            check_rate(v)  # the scheduler's own range, refused here rather than in a child run
     lo, hi = realtime.priority_range()
     if args.rt_priority and not lo <= args.rt_priority < hi:
         raise InputError(f"--rt-priority {args.rt_priority}: must be 0 (off) or {lo}..{hi - 1}")

@@ -38,7 +38,6 @@ PLATFORM = Platform.from_config(load_config())
 NEUTRAL_LEGS = ",".join(f"{v:.6f}" for v in ik_one(PLATFORM, list(PLATFORM.neutral_pose)))
 
 NUM = ["0", "-1", "1", "50", "nan", "inf", "-inf", "1e9", "x", "", "1e-9", "3"]
-NO_INF = [v for v in NUM if v != "inf"]
 RATES = ["50", "20", "1", "0", "-1", "nan", "inf", "1e9", "x", "1001", "0.5"]
 SMALL_S = ["0.05", "0.02", "0", "-1", "nan", "inf", "x", ""]  # durations: never a long one
 RT = ["0", "-1", "100", "x", "1e3"]  # never a valid SCHED_FIFO priority
@@ -61,10 +60,10 @@ RUN_OPTS: dict[str, list[str] | None] = {
     "--clock": ["sim", "wall", "x"],
 }
 KEYS = ["{key}", "{hexkey}", "{badkey}", "/nonexistent.key", "{tmp}", ""]
-# Never "" (follow takes an empty connection for "the configured one"). No serial device
-# while SERIAL stands (pinned at the end): add "/dev/nonexistent-mavlink,57600" when fixed.
+# Never "" (follow takes an empty connection for "the configured one").
 OWNED_OR_BAD = ["udpin:127.0.0.1:{owned}", "udpin:127.0.0.1:{owned}", "bogus", "udpin:127.0.0.1:99999",
-                "udpout:127.0.0.1", "tcp:127.0.0.1:", "udpin::1", "COM3,x"]
+                "udpout:127.0.0.1", "tcp:127.0.0.1:", "udpin::1", "COM3,x",
+                "/dev/nonexistent-mavlink,57600"]
 
 
 class Spec:
@@ -122,7 +121,8 @@ SPECS: dict[str, Spec] = {
                                                                           "inf", "1e9"],
                       "--quaternion": None, "--no-imu": None, "--seed": ["1", "-1", "x"]},
                      first=["udpout:127.0.0.1:9", "udpout:127.0.0.1:9", "bogus", "udpin:127.0.0.1:{owned}",
-                            "udpout:127.0.0.1:99999", "tcp:127.0.0.1:"],  # serial: as above
+                            "udpout:127.0.0.1:99999", "tcp:127.0.0.1:",
+                            "/dev/nonexistent-mavlink,57600"],
                      prefix=("--duration", "0.05")),
     "servos": Spec({"--interface": ["virtual", "nope", ""], "--channel": ["{channel}", ""],
                     "--bitrate": CAN_OPTS["--bitrate"],
@@ -131,8 +131,7 @@ SPECS: dict[str, Spec] = {
                     "--duration": SMALL_S, "--twin": None, "--report": FILE_OUT,
                     "--rt-priority": RT},
                    prefix=("--interface", "virtual", "--channel", "{channel}", "--duration", "0.05")),
-    # No infinite --sim-s / --wall-s while SOAK_INF stands (pinned at the end).
-    "soak": Spec({"--sim-s": NO_INF, "--sim-rate": NUM, "--can-rate": NUM, "--wall-s": NO_INF,
+    "soak": Spec({"--sim-s": NUM, "--sim-rate": NUM, "--can-rate": NUM, "--wall-s": NUM,
                   "--wall-rate": NUM, "--out": OUT, "--rt-priority": ["0", "50", *RT]},
                  suffix=unknown_plus(["sim-can", "sim-twin", "wall-spiral", "wall-follow"])),
     "faults": Spec({"--fast": None, "--out": OUT},
@@ -229,16 +228,10 @@ def test_the_pins_leave_working_commands(argv: list[str]) -> None:
         assert code == 0, (real, err)
 
 
-# Found by this fuzz, for the lead to fix; their inputs are left out of the vocabulary above
-# until then (see the comments there).
-SERIAL = ("a serial MAVLink connection (documented: /dev/ttyUSB0,921600) raises "
-          "ModuleNotFoundError: No module named 'serial': pyserial is not a dependency and "
-          "MavlinkFeed / MotionSender catch only OSError and ValueError")
-SOAK_INF = ("soak --sim-s inf (or --wall-s inf) passes the > 0 check, then plan_parts does "
-            "math.ceil(inf): OverflowError instead of a one-line refusal")
+# Found by this fuzz, and fixed: a serial connection raised ModuleNotFoundError (pyserial
+# was no dependency); soak --sim-s inf raised OverflowError in plan_parts.
 
 
-@pytest.mark.xfail(strict=True, raises=ModuleNotFoundError, reason=SERIAL)
 @pytest.mark.parametrize("argv", [["follow", "/dev/nonexistent-mavlink", "--duration", "0.05"],
                                   ["feed-sim", "/dev/nonexistent-mavlink", "--duration", "0.05"]])
 def test_serial_connection_is_refused_in_one_line(argv: list[str]) -> None:
@@ -247,7 +240,6 @@ def test_serial_connection_is_refused_in_one_line(argv: list[str]) -> None:
     assert code == EXIT_USAGE
 
 
-@pytest.mark.xfail(strict=True, raises=OverflowError, reason=SOAK_INF)
 @pytest.mark.parametrize("flag", ["--sim-s", "--wall-s"])
 def test_soak_infinite_duration_is_refused_in_one_line(flag: str) -> None:
     code, out, err, real = run_cli(["soak", flag, "inf", "--only", "nope"])
