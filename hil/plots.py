@@ -23,6 +23,8 @@ def read_telemetry(path: Path) -> dict[str, Array]:
             rows = list(csv.reader(fh))
     except OSError as exc:
         raise InputError(f"cannot read {path}: {exc.strerror}") from None
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(f"{path}: not a telemetry CSV ({type(exc).__name__})") from None
     if len(rows) < 2:
         raise InputError(f"{path}: no telemetry rows")
     head = rows[0]
@@ -36,9 +38,25 @@ def read_telemetry(path: Path) -> dict[str, Array]:
             except ValueError:
                 vals.append(np.nan)
         cols[name] = np.asarray(vals)
-    cols["_phase"] = np.asarray([r[head.index("phase")] for r in rows[1:]]) if "phase" in head \
+    k = head.index("phase") if "phase" in head else None
+    cols["_phase"] = np.asarray([r[k] if k < len(r) else "" for r in rows[1:]]) if k is not None \
         else np.asarray([])
     return cols
+
+
+def _read_summary(path: Path) -> dict[str, Any]:
+    """The run's summary.json for the titles; none is fine, a broken one is said."""
+    if not path.exists():
+        return {}
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InputError(f"cannot read {path}: {exc.strerror}") from None
+    except (UnicodeDecodeError, ValueError):
+        raise InputError(f"{path}: not JSON (a run's summary.json)") from None
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: not a run's summary (a JSON object)")
+    return data
 
 
 _POSE_COLS = (*(f"cmd_{p}" for p in POSE), *(f"meas_{p}" for p in POSE))
@@ -143,8 +161,7 @@ def plot_run(run_dir: Path, skipped: list[str] | None = None) -> list[Path]:
     if not drawable:
         raise InputError(f"{path}: none of the figures' columns are there "
                          f"(pose, legs, late_ms, pwm): not a stewart-hil telemetry file")
-    summary_path = run_dir / "summary.json"
-    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    summary = _read_summary(run_dir / "summary.json")
     title = f"{summary.get('trajectory', run_dir.name)} on {summary.get('backend', '?')}"
     written: list[Path] = []
     for name, draw in drawable:

@@ -77,6 +77,8 @@ def read_pose_csv(path: str) -> list[list[float]]:
         raise InputError(f"cannot read {path}: {exc.strerror}") from None
     except UnicodeDecodeError:
         raise InputError(f"{path}: not a text file (expected CSV rows x,y,z,roll,pitch,yaw)") from None
+    except csv.Error as exc:
+        raise InputError(f"{path}: not CSV rows x,y,z,roll,pitch,yaw ({exc})") from None
     poses = []
     for n, row in enumerate(rows, start=1):
         if not row or row[0].strip().startswith("#"):

@@ -5,7 +5,6 @@ Command-line arguments: tests/fuzz/test_fuzz_cli.py."""
 from __future__ import annotations
 
 import contextlib
-import csv
 import math
 import tempfile
 from pathlib import Path
@@ -179,18 +178,11 @@ summaries = st.one_of(
 )
 
 
-# Found by this fuzz, for the lead to fix (the minimal cases are pinned below).
-PLOT_READ = ("plot DIR reads telemetry.csv and summary.json unguarded: a file that is not "
-             "UTF-8 (UnicodeDecodeError), a row shorter than the phase column (IndexError), "
-             "a summary.json that is not JSON (JSONDecodeError), not an object "
-             "(AttributeError) or a directory (IsADirectoryError) raise instead of a "
-             "one-line refusal (hil/plots.py read_telemetry, plot_run)")
-CSV_FIELD = ("a CSV field over 131072 characters raises _csv.Error (csv's field size limit) "
-             "in ik --poses (hil/commands/common.py read_pose_csv) and plot (hil/plots.py)")
+# Found by this fuzz, and fixed (the minimal cases are kept below): plot read telemetry.csv
+# and summary.json unguarded (not UTF-8, a short row, summary not JSON / not an object / a
+# directory), and a CSV field over csv's 131072-character limit raised in plot and ik --poses.
 
 
-@pytest.mark.xfail(strict=True, raises=(ValueError, IndexError, AttributeError, OSError),
-                   reason=PLOT_READ)
 @given(csv_texts(TELEMETRY), summaries)
 @settings(max_examples=40, deadline=None, report_multiple_bugs=False)
 def test_run_directories_plot_or_give_one_line(telemetry: bytes, summary: bytes | None) -> None:
@@ -204,26 +196,19 @@ GOOD_TELEMETRY = b"t_s,late_ms\n0,1\n0.02,2\n"
 HUGE_FIELD = b"0," + b"1" * 200_000 + b"\n"
 
 
-def _xfail(reason: str, *raises: type[BaseException]) -> pytest.MarkDecorator:
-    return pytest.mark.xfail(strict=True, raises=raises, reason=reason)
-
-
 @pytest.mark.parametrize("argv,files", [
-    pytest.param(["plot", "run"], {"run/telemetry.csv": b"\x80"},
-                 marks=_xfail(PLOT_READ, UnicodeDecodeError), id="plot-not-utf8"),
-    pytest.param(["plot", "run"], {"run/telemetry.csv": b"t_s,phase\n0.0"},
-                 marks=_xfail(PLOT_READ, IndexError), id="plot-short-row"),
+    pytest.param(["plot", "run"], {"run/telemetry.csv": b"\x80"}, id="plot-not-utf8"),
+    pytest.param(["plot", "run"], {"run/telemetry.csv": b"t_s,phase\n0.0"}, id="plot-short-row"),
     pytest.param(["plot", "run"], {"run/telemetry.csv": GOOD_TELEMETRY,
                                    "run/summary.json": b'{"trajectory": "t"'},
-                 marks=_xfail(PLOT_READ, ValueError), id="plot-summary-not-json"),
+                 id="plot-summary-not-json"),
     pytest.param(["plot", "run"], {"run/telemetry.csv": GOOD_TELEMETRY, "run/summary.json": b"[]"},
-                 marks=_xfail(PLOT_READ, AttributeError), id="plot-summary-a-list"),
+                 id="plot-summary-a-list"),
     pytest.param(["plot", "run"], {"run/telemetry.csv": GOOD_TELEMETRY, "run/summary.json/x": b""},
-                 marks=_xfail(PLOT_READ, IsADirectoryError), id="plot-summary-a-directory"),
+                 id="plot-summary-a-directory"),
     pytest.param(["plot", "run"], {"run/telemetry.csv": b"t_s,late_ms\n" + HUGE_FIELD},
-                 marks=_xfail(CSV_FIELD, csv.Error), id="plot-huge-field"),
-    pytest.param(["ik", "--poses", "p.csv"], {"p.csv": HUGE_FIELD},
-                 marks=_xfail(CSV_FIELD, csv.Error), id="ik-huge-field"),
+                 id="plot-huge-field"),
+    pytest.param(["ik", "--poses", "p.csv"], {"p.csv": HUGE_FIELD}, id="ik-huge-field"),
 ])
 def test_bad_files_are_refused_in_one_line(argv: list[str], files: dict[str, bytes]) -> None:
     code, out, err, real = run_cli(argv, files)
