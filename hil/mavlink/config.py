@@ -26,9 +26,11 @@ class MavlinkConfig:
     # Upper bound on datagrams read per poll, so a flooding sender cannot
     # starve the control loop; the newest sample still wins.
     max_reads_per_poll: int = 2000
-    # Of those, only the newest this many (and older heartbeats) are decoded: the
-    # rest are superseded samples, and decoding them would cost the tick its time.
-    max_decode_per_poll: int = 64
+    # Of those, the locked source's newest this many per kind of datagram, and of
+    # the rest the newest up to max_decode_per_poll in all, are decoded
+    # (hil.mavlink.triage); the others are superseded, never decoded or used.
+    max_decode_per_kind: int = 64
+    max_decode_per_poll: int = 256
 
     def __post_init__(self) -> None:
         require(bool(self.connection.strip()), self, "connection", "must not be empty")
@@ -39,6 +41,7 @@ class MavlinkConfig:
         in_range(self, "component_id", 1, 255)
         in_range(self, "system_id", 1, 255)
         in_range(self, "max_reads_per_poll", 1, 1_000_000)
+        in_range(self, "max_decode_per_kind", 1, 1_000_000)
         in_range(self, "max_decode_per_poll", 1, 1_000_000)
 
 

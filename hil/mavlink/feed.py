@@ -1,9 +1,9 @@
 """The MAVLink motion feed: one vehicle's validated motion, newest first.
 
 ``MavlinkFeed.poll()`` is non-blocking: it reads every datagram waiting (up to
-``max_reads_per_poll``), decodes the newest ``max_decode_per_poll`` of them and any
-older one carrying a HEARTBEAT (:mod:`hil.mavlink.triage`; the rest are superseded,
-counted, never used), drops and counts what is not acceptable, and returns
+``max_reads_per_poll``), decodes the locked vehicle's newest and, of the rest, the
+newest up to a cap (:mod:`hil.mavlink.triage`; the others are superseded, counted,
+never used), drops and counts what is not acceptable, and returns
 the newest :class:`VehicleSample` if anything new and valid arrived, else None.
 It also sends the bridge's own HEARTBEAT every ``heartbeat_period_s`` and
 keeps the feed's health (``ok``, ``lost``, loss and recovery counts).
@@ -209,7 +209,8 @@ class MavlinkFeed:
             raise InputError("MAVLink feed is closed")
         now = self._clock()
         self._fresh = False
-        batch = Newest(self.config.max_decode_per_poll) if self._datagrams else None
+        batch = Newest(self.config.max_decode_per_kind, self.config.max_decode_per_poll,
+                       self.source) if self._datagrams else None
         for _ in range(self.config.max_reads_per_poll):
             try:
                 data = self._conn.recv(4096)

@@ -1,13 +1,23 @@
-"""Which of a poll's waiting datagrams are worth decoding: the newest, and heartbeats.
+"""Which of a poll's waiting datagrams are worth decoding.
 
 Decoding a datagram (CRC, signature, fields) costs tens of microseconds; reading one
 off the socket costs a few. A sender faster than the tick (a flood) leaves hundreds
 waiting per poll, and decoding them all would spend the control loop's time on
-samples that the newest one supersedes anyway. So a poll reads everything, keeps
-the newest ``keep`` datagrams, and of the older ones only those that carry a
-HEARTBEAT (the vehicle's lock and identity); the rest are counted as superseded,
-never decoded and never used. Datagram transports only: on a byte stream (TCP,
-serial) a skipped chunk would break the framing, so there everything is decoded.
+samples that newer ones supersede. So a poll reads everything and sorts each
+datagram by what its packet headers say (sender and message ids, read without
+decoding), then decodes:
+
+* every datagram from the locked source, up to ``keep`` of the newest per kind
+  (the same messages from the same sender): a flood of anything else, junk or
+  another system, never pushes the vehicle's own samples out;
+* of the rest, the newest, ``keep`` per kind, up to ``total`` decodes in all (so
+  a flood of any kind costs a poll at most ``total`` decodes); while no source is
+  locked, heartbeats first, since the lock needs one.
+
+What is left is superseded: counted, never decoded, never used. Decoded datagrams
+keep their arrival order, so per-message time checks see time run forward. Only
+for datagram transports: on a byte stream (TCP, serial) a skipped chunk would
+break the framing, so there everything is decoded.
 
 Pure: no socket, no clock.
 """
@@ -20,49 +30,76 @@ from collections.abc import Iterator
 _V2, _V1 = 0xFD, 0xFE
 _HEARTBEAT = 0
 _SIGNED = 0x01
+_MAX_PACKETS = 16  # a datagram of ours holds two; more is read as junk
+
+Header = tuple[int, int, int]  # system id, component id, message id
+Kind = tuple[Header, ...]
+# Stands for whatever does not walk as whole packets (all of a junk datagram, or the
+# tail after its packets): a kind with it is never the vehicle's, so bytes that merely
+# start like the vehicle's packets cannot crowd out the real ones.
+JUNK_TAIL: Header = (-1, -1, -1)
+
+
+def headers(buf: bytes) -> Kind:
+    """(system, component, message id) of each packet, from the headers alone, then
+    JUNK_TAIL if the bytes do not end where a packet does."""
+    out: list[Header] = []
+    i, n = 0, len(buf)
+    while i < n and len(out) < _MAX_PACKETS:
+        if buf[i] == _V2 and i + 10 <= n:
+            out.append((buf[i + 5], buf[i + 6], buf[i + 7] | buf[i + 8] << 8 | buf[i + 9] << 16))
+            i += 12 + buf[i + 1] + (13 if buf[i + 2] & _SIGNED else 0)
+        elif buf[i] == _V1 and i + 6 <= n:
+            out.append((buf[i + 3], buf[i + 4], buf[i + 5]))
+            i += 8 + buf[i + 1]
+        else:
+            break
+    if i != n:
+        out.append(JUNK_TAIL)
+    return tuple(out)
 
 
 def carries_heartbeat(buf: bytes) -> bool:
-    """Whether a datagram holds a HEARTBEAT, read from the packet headers alone.
-
-    Walks the packets by their length fields; junk ends the walk (no heartbeat
-    known), so a malformed datagram is never kept for this reason alone.
-    """
-    i, n = 0, len(buf)
-    while i + 6 <= n:
-        if buf[i] == _V2 and i + 10 <= n:
-            if buf[i + 7] | buf[i + 8] << 8 | buf[i + 9] << 16 == _HEARTBEAT:
-                return True
-            i += 12 + buf[i + 1] + (13 if buf[i + 2] & _SIGNED else 0)
-        elif buf[i] == _V1:
-            if buf[i + 5] == _HEARTBEAT:
-                return True
-            i += 8 + buf[i + 1]
-        else:
-            return False
-    return False
+    """Whether a datagram holds a HEARTBEAT, read from the packet headers alone."""
+    return _has_heartbeat(headers(buf))
 
 
 class Newest:
-    """The datagrams of one poll, triaged as they are read."""
+    """The datagrams of one poll, sorted as they are read; iterate for those to decode."""
 
-    def __init__(self, keep: int) -> None:
-        if keep < 1:
-            raise ValueError(f"keep {keep!r}: must be >= 1")
-        self._newest: deque[bytes] = deque(maxlen=keep)
-        self._beats: list[bytes] = []
+    def __init__(self, keep: int, total: int, source: tuple[int, int] | None = None) -> None:
+        if keep < 1 or total < 1:
+            raise ValueError(f"keep {keep!r}, total {total!r}: must be >= 1")
+        self.keep, self.total, self.source = keep, total, source
+        self._kinds: dict[Kind, deque[tuple[int, bytes]]] = {}
+        self._n = 0
         self.superseded = 0
 
+    def _ours(self, kind: Kind) -> bool:
+        return self.source is not None and bool(kind) and all(
+            (s, c) == self.source for s, c, _ in kind)  # (JUNK_TAIL is nobody's)
+
     def add(self, datagram: bytes) -> None:
-        if len(self._newest) == self._newest.maxlen:
-            oldest = self._newest[0]
-            if carries_heartbeat(oldest):
-                self._beats.append(oldest)
-            else:
-                self.superseded += 1
-        self._newest.append(datagram)
+        kind = headers(datagram)
+        bucket = self._kinds.get(kind)
+        if bucket is None:
+            bucket = self._kinds[kind] = deque(maxlen=self.keep)
+        if len(bucket) == bucket.maxlen:
+            self.superseded += 1
+        bucket.append((self._n, datagram))
+        self._n += 1
 
     def __iter__(self) -> Iterator[bytes]:
-        """Kept heartbeats first (the lock before the motion), then the newest in order."""
-        yield from self._beats
-        yield from self._newest
+        ours = [item for kind, b in self._kinds.items() if self._ours(kind) for item in b]
+        # Not locked yet, a heartbeat is what a lock needs: those go first among the rest.
+        first = self.source is None
+        rest = sorted(((first and _has_heartbeat(kind), *item) for kind, b in self._kinds.items()
+                       if not self._ours(kind) for item in b), reverse=True)
+        room = max(0, self.total - len(ours))
+        self.superseded += max(0, len(rest) - room)
+        for _, datagram in sorted(ours + [(n, d) for _, n, d in rest[:room]]):
+            yield datagram
+
+
+def _has_heartbeat(kind: Kind) -> bool:
+    return any(h != JUNK_TAIL and h[2] == _HEARTBEAT for h in kind)

@@ -32,7 +32,7 @@ from hil.mavlink.frames import (
     decode,
 )
 from hil.mavlink.signing import NEW_STREAM_SLACK_TICKS, TICKS_PER_S, wall_ticks
-from hil.mavlink.triage import Newest, carries_heartbeat
+from hil.mavlink.triage import Newest, carries_heartbeat, headers
 from tests.fuzz.mavgen import Link, Motion, Packer, drain_to_sentinel, encode, motions
 
 CONFIG = MavlinkConfig()
@@ -120,17 +120,30 @@ def test_triage_finds_the_heartbeat_in_whole_packets(parts: list[tuple[bool, str
     assert carries_heartbeat(datagram) == any(hb for hb, _, _ in parts)
 
 
-@given(st.integers(1, 6), st.lists(st.one_of(st.binary(max_size=40), packets.map(lambda p: packet(*p))),
-                                   max_size=20))
+@given(st.integers(1, 6), st.integers(1, 30), st.booleans(),
+       st.lists(st.one_of(st.binary(max_size=40), packets.map(lambda p: packet(*p))), max_size=20))
 @settings(max_examples=200)
-def test_triage_keeps_the_newest_and_every_heartbeat(keep: int, datagrams: list[bytes]) -> None:
-    batch = Newest(keep)
+def test_triage_keeps_the_newest_of_each_kind_in_order(keep: int, total: int, locked: bool,
+                                                       datagrams: list[bytes]) -> None:
+    source = (1, 1) if locked else None
+    batch = Newest(keep, total, source)
     for d in datagrams:
         batch.add(d)
-    older, newest = datagrams[:-keep] if len(datagrams) > keep else [], datagrams[-keep:]
-    beats = [d for d in older if carries_heartbeat(d)]
-    assert list(batch) == [*beats, *newest]
-    assert batch.superseded == len(older) - len(beats)
+    got = list(batch)
+    kinds = [headers(d) for d in datagrams]
+
+    def ours(k: tuple[tuple[int, int, int], ...]) -> bool:
+        return source is not None and bool(k) and all((s, c) == source for s, c, _ in k)
+    # Per kind, the newest `keep`; the vehicle's all decoded, the rest newest-first to `total`.
+    kept = [i for i, k in enumerate(kinds) if sum(1 for j in range(i + 1, len(kinds))
+                                                  if kinds[j] == k) < keep]
+    mine = [i for i in kept if ours(kinds[i])]
+    # unlocked, heartbeats go first among the rest; then the newest
+    rest = sorted((i for i in kept if not ours(kinds[i])), reverse=True,
+                  key=lambda i: (source is None and carries_heartbeat(datagrams[i]), i))
+    chosen = sorted(mine + rest[:max(0, total - len(mine))])
+    assert got == [datagrams[i] for i in chosen]  # in arrival order
+    assert batch.superseded == len(datagrams) - len(chosen)
 
 
 # --- the feed over loopback, signing off ---------------------------------------------------
@@ -167,12 +180,15 @@ def build(part: tuple[str, Any], vehicle: Packer, t_s: float) -> bytes:
     return Packer(v[0], 7).motion(v[1], t_s)
 
 
-# keep 3: most of a batch is read in one poll and triaged, only the newest decoded.
-@pytest.mark.parametrize("keep", [CONFIG.max_decode_per_poll, 3])
+# keep 3: most of a batch is read in one poll and triaged, only the newest 3 of each kind
+# decoded. (The total cap stays: a batch is far below it. With a cap below the batch, the
+# vehicle's first heartbeat may be crowded out by newer ones, and the lock go elsewhere:
+# the triage's own tests cover the cap.)
+@pytest.mark.parametrize("keep", [CONFIG.max_decode_per_kind, 3])
 @given(batch=datagrams)
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 def test_feed_survives_anything(keep: int, batch: list[list[tuple[str, Any]]]) -> None:
-    config = dataclasses.replace(CONFIG, max_decode_per_poll=keep)
+    config = dataclasses.replace(CONFIG, max_decode_per_kind=keep)
     with MavlinkFeed("udpin:127.0.0.1:0", config, clock=time.monotonic) as feed:
         link = Link(feed)
         vehicle = Packer(1)
@@ -185,7 +201,6 @@ def test_feed_survives_anything(keep: int, batch: list[list[tuple[str, Any]]]) -
         finally:
             link.close()
         assert feed.source == (1, 1)  # the first vehicle heartbeat locked, nothing else
-        assert all(n >= 0 for n in feed.drops.values())
         assert feed.drops["unsigned"] == feed.drops["bad_signature"] == 0
 
 
@@ -241,8 +256,8 @@ class SigningModel:
 @given(ops)
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 def test_signed_feed_accepts_only_good_fresh_signatures(batch: list[Op]) -> None:
-    # Exact counts need every datagram decoded: fewer than one poll's decode limit.
-    assert len(batch) + 2 <= CONFIG.max_decode_per_poll
+    # Exact counts need every datagram decoded: fewer than one poll's decode limits.
+    assert len(batch) + 2 <= min(CONFIG.max_decode_per_poll, CONFIG.max_decode_per_kind)
     model = SigningModel()
     expected = {"unsigned": 0, "bad_signature": 0, "stale_signature": 0}
     accepted = 0  # ATTITUDEs from the locked vehicle that pass the signature check

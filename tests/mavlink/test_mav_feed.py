@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import math
 import random
+import socket
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -218,26 +219,53 @@ def test_poll_drains_to_the_newest_sample(pair: tuple[MavlinkFeed, MotionSender]
     time.sleep(0.1)
     s = feed.poll()
     assert s is not None and s.attitude_rad[0] == pytest.approx(0.199, abs=1e-6)
-    # Only the newest max_decode_per_poll were decoded: the rest were superseded unread.
-    keep = feed.config.max_decode_per_poll
+    # Only the source's newest max_decode_per_kind were decoded: the rest superseded unread.
+    keep = feed.config.max_decode_per_kind
     assert accepted(feed) == keep and feed.superseded == 200 - keep
     assert feed.poll() is None  # nothing new
 
 
 def test_a_flood_keeps_its_heartbeat_and_decodes_only_the_newest(
         pair: tuple[MavlinkFeed, MotionSender]) -> None:
-    # Not locked yet: the one HEARTBEAT is older than the newest 64 datagrams, and kept.
+    # Not locked yet: the one HEARTBEAT is older than the newest of everything, and kept.
     feed, sender = pair
     sender.heartbeat()
     for k in range(200):  # (the socket's default buffer holds about 250 such datagrams)
         send_attitude(sender, 1.0 + k * 0.01, roll=k * 0.001)
     time.sleep(0.1)
     s = feed.poll()
-    keep = feed.config.max_decode_per_poll
+    keep = feed.config.max_decode_per_kind
     assert feed.source == (1, 1)
     assert s is not None and s.attitude_rad[0] == pytest.approx(0.199, abs=1e-6)
     assert accepted(feed) == keep and feed.superseded == 200 - keep
     assert feed.summary()["superseded"] == 200 - keep and feed.summary()["drops_total"] == 0
+
+
+def test_a_flood_of_junk_never_pushes_the_vehicle_out(pair: tuple[MavlinkFeed, MotionSender]) -> None:
+    # Locked: 220 junk datagrams around one real sample, in one poll. The junk competes
+    # for the poll's decodes; the vehicle's own sample is decoded whatever the junk.
+    feed, sender = pair
+    sender.heartbeat()
+    pump(feed, lambda: feed.source is not None)
+    junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        addr = feed.local_address
+        assert addr is not None
+        for k in range(221):
+            if k == 110:
+                send_attitude(sender, 2.0, roll=0.25)
+            else:
+                junk.sendto(b"\x00" * 20, ("127.0.0.1", addr[1]))
+        time.sleep(0.1)
+        s = feed.poll()
+    finally:
+        junk.close()
+    assert s is not None and s.attitude_rad[0] == pytest.approx(0.25, abs=1e-6)
+    assert accepted(feed) == 1
+    total = feed.config.max_decode_per_poll
+    # One kind of junk: only its newest max_decode_per_kind were decoded (as garbage).
+    assert feed.drops["garbage"] == min(feed.config.max_decode_per_kind, total - 1)
+    assert feed.superseded == 220 - feed.drops["garbage"]
 
 
 def test_loss_and_recovery_and_a_sender_restart(
