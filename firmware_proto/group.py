@@ -112,6 +112,11 @@ class DriveGroup:
         """Per node: the largest |load| its drive has read."""
         return {n: d.peak_load_n for n, d in self.drives.items()}
 
+    def locked(self) -> threading.Lock:
+        """Hold it to use the plant from another thread (a twin snapshot): on the wall
+        clock the group's own thread steps drives and plant under this lock."""
+        return self._lock
+
     # -- lockstep -------------------------------------------------------------
     def step(self, dt_s: float) -> None:
         """Deliver what is waiting on the bus, then advance drives and plant by dt_s."""

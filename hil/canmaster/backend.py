@@ -360,7 +360,9 @@ class CanBackend(Backend):
     def _twin_snapshot(self, tag: str) -> None:
         snap = getattr(self.plant, "snapshot", None) if self.twin else None
         if snap is not None:
-            snap(tag)
+            # Not halfway through a physics step of the drives' own thread (wall clock).
+            with self.group.locked() if self.group is not None else contextlib.nullcontext():
+                snap(tag)
 
     # -- the run ---------------------------------------------------------------------------------
     def write(self, setpoint: Setpoint) -> None:

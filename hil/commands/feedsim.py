@@ -23,6 +23,9 @@ from hil.mavlink.signing import load_signing_key
 from hil.stopflag import StopFlag, stop_on_signals
 
 DEFAULT_CONNECTION = "udpout:127.0.0.1:14550"
+# Slower than this, a vehicle looks lost to the bridge (its loss timeout is 0.5 s) and
+# the 1 Hz heartbeat, sent with a sample, would come late.
+MIN_RATE_HZ = 2.0
 MAX_RATE_HZ = 10_000.0
 
 
@@ -56,9 +59,9 @@ def _check(args: argparse.Namespace) -> None:
     """Every argument, before a socket is opened."""
     if args.profile not in PROFILES:
         raise InputError(f"--profile {args.profile!r}: unknown; use one of {', '.join(PROFILES)}")
-    if not (math.isfinite(args.rate) and 0 < args.rate <= MAX_RATE_HZ):
+    if not (math.isfinite(args.rate) and MIN_RATE_HZ <= args.rate <= MAX_RATE_HZ):
         raise InputError(f"--rate {args.rate!r}: must be a number of samples per second "
-                         f"in (0, {MAX_RATE_HZ:g}]")
+                         f"in [{MIN_RATE_HZ:g}, {MAX_RATE_HZ:g}]")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise InputError(f"--duration {args.duration!r}: must be a finite number of seconds > 0 "
                          "(leave it out to run until Ctrl-C)")

@@ -1,7 +1,6 @@
 """Publishing a scripted flight as a vehicle would, on absolute deadlines.
 
-:func:`publish` is the loop behind ``stewart-hil feed-sim`` (and the older
-``python -m hil.mavlink.sender``): sample ``k`` is the flight at ``k / rate``,
+:func:`publish` is the loop behind ``stewart-hil feed-sim``: sample ``k`` is the flight at ``k / rate``,
 sent at ``start + k / rate`` on the injected monotonic clock, so the stream
 does not drift however long each tick's work takes. Per sample it sends
 ATTITUDE (or ATTITUDE_QUATERNION) and HIGHRES_IMU; on their own cadences a
@@ -27,6 +26,7 @@ POSITION_RATE_HZ = 10.0
 # deadlines are skipped instead of sent in a burst, and counted.
 MAX_BEHIND_S = 1.0
 _EPS_S = 1e-9
+_SLICE_S = 0.1
 
 
 @dataclass
@@ -81,9 +81,12 @@ def publish(sender: Any, flight: Flight, *, rate_hz: float, duration_s: float | 
         report.stopped_by = stop()
         if report.stopped_by is not None:
             break
-        delay = start + t - clock()
-        if delay > 0:
-            sleep(delay)
+        # In slices, so a stop (Ctrl-C) is seen within a tenth of a second at any rate.
+        while (delay := start + t - clock()) > 0 and report.stopped_by is None:
+            sleep(min(delay, _SLICE_S))
+            report.stopped_by = stop()
+        if report.stopped_by is not None:
+            break
         state = flight.advance(t)
         if not report.phases or report.phases[-1][1] != flight.phase:
             report.phases.append((t, flight.phase))

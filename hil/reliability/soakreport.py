@@ -77,7 +77,14 @@ def row(p: dict[str, Any]) -> str:
 
 
 def table(parts: Iterable[dict[str, Any]]) -> str:
-    return "\n".join([HEADER, *(row(p) for p in parts)]) + "\n"
+    rows = [HEADER]
+    for p in parts:
+        try:
+            rows.append(row(p))
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise InputError(f"soak part {p.get('part')!r}: not as soak.json writes it "
+                             f"({type(exc).__name__}: {exc})") from None
+    return "\n".join(rows) + "\n"
 
 
 def load_parts(paths: Sequence[str | Path]) -> list[dict[str, Any]]:

@@ -289,8 +289,9 @@ def test_feed_sim_publishes_as_a_vehicle(extra: list[str]) -> None:
 
 @pytest.mark.parametrize(("argv", "names"), [
     (["--profile", "loop"], "circuit, turns, turbulence"),
-    (["--rate", "0"], "(0, "),
-    (["--rate", "nan"], "(0, "),
+    (["--rate", "0"], "[2, "),
+    (["--rate", "nan"], "[2, "),
+    (["--rate", "0.05"], "[2, 10000]"),
     (["--duration", "0"], "> 0"),
     (["--duration", "inf"], "> 0"),
     (["--signing-key", "{missing}"], "signing key"),
@@ -426,3 +427,27 @@ def test_bad_packets_and_a_feed_loss_over_two_processes(tmp_path: Path,
     assert len(s["follow"]["loss_to_neutral_s"]) == 1
     # The bad packets ask for 0.3 rad of roll or NaN; the genuine flight's cue stays small.
     assert s["follow"]["max_excursion_deg"] < 10.0
+
+
+def test_a_stop_is_seen_within_a_slice_whatever_the_rate() -> None:
+    # At 2 Hz a sample is due every 0.5 s; a stop asked for mid-wait ends the run at once.
+    from hil.mavlink.flights import Flight
+    from hil.mavlink.profiles import PROFILES
+    from hil.mavlink.publish import publish
+
+    class Quiet:
+        def __getattr__(self, name: str) -> object:
+            return lambda *a, **k: None
+
+    now = [0.0]
+    asked: list[float] = []
+
+    def sleep(dt: float) -> None:
+        asked.append(dt)
+        now[0] += dt
+
+    report = publish(Quiet(), Flight(PROFILES["turns"]), rate_hz=2.0, duration_s=None,  # type: ignore[arg-type]
+                     clock=lambda: now[0], sleep=sleep,
+                     stop=lambda: "SIGINT" if now[0] >= 0.75 else None)
+    assert report.stopped_by == "SIGINT" and report.samples == 2  # t = 0 and 0.5 s
+    assert max(asked) <= 0.1 + 1e-12 and now[0] < 0.75 + 0.1 + 1e-9

@@ -40,8 +40,11 @@ def test_table_of_several_runs_and_bad_files(tmp_path: Path, capsys: pytest.Capt
     rows = capsys.readouterr().out.splitlines()[2:]
     assert [r.split(" | ")[0] for r in rows] == ["| wall-follow", "| sim-twin"]
     assert "| — |" in rows[1]
-    for bad in ("[1, 2]", "{\"parts\": [3]}", "not json"):
+    for bad in ("[1, 2]", "{\"parts\": [3]}", "not json",
+                json.dumps({"parts": [{**PART, "ticks": "many"}]}),
+                json.dumps({"parts": [{**PART, "wire": {"ok": True}}]}),
+                json.dumps({"parts": [{**PART, "host_stops": [{}]}]})):
         a.write_text(bad)
         assert main(["soak", "--table", str(a)]) == EXIT_USAGE
         err = capsys.readouterr().err.strip()
-        assert "not a soak.json" in err and "\n" not in err
+        assert ("not a soak.json" in err or "not as soak.json writes it" in err) and "\n" not in err
