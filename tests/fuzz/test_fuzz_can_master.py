@@ -51,7 +51,6 @@ def sized(right: st.SearchStrategy[bytes], n: int) -> st.SearchStrategy[bytes]:
 
 ANY_POSITION = st.one_of(st.integers(0, TOP), st.integers(-(2**31), 2**31 - 1),
                          st.sampled_from([-1, TOP + 1, -(2**31), 2**31 - 1]))
-IN_STROKE = st.integers(0, TOP)
 statuswords = st.one_of(st.sampled_from([0x1237, 0x0237, 0x0218, 0x2237, 0x0A37, 0x0007, 0x0040]),
                         st.integers(0, 0xFFFF))
 
