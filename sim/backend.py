@@ -198,32 +198,21 @@ class SimBackend(Backend):
     def _snapshot(self, tag: str) -> None:
         if self.snapshot_dir is None or self.twin is None:
             return
-        path = self.snapshot_dir / f"twin_{tag}.png"
-        try:
-            self.twin.snapshot(path)
-        except OSError as exc:
-            raise BackendError(f"sim: cannot write snapshot {path}: {exc.strerror}") from None
-        self._snapshots.append(str(path))
+        self._snapshots.append(self.twin.snapshot_in(self.snapshot_dir, tag, "sim"))
 
     def _summary_of(self, twin: Twin) -> dict[str, Any]:
         sat = twin.saturation_steps
         sim_s = twin.time_s
         return {
             "backend": "sim",
-            "physics_hz": twin.physics_hz,
+            **twin.figures(),
             "interpolation": self.config.sim.interpolation,
             "shaping_latency_s": self.shaper.latency_s if self.shaper else None,
-            "physics_steps": twin.steps,
-            "short_steps": twin.short_steps,
-            "sim_time_s": sim_s,
             "physics_wall_s": self._wall_s,
             "real_time_factor": sim_s / self._wall_s if self._wall_s > 0 else None,
             "max_constraint_gap_m": self._max_gap_m,
             "gap_warnings": self._gap_warnings,
             "max_kinematic_closure_m": self._max_closure_m,
-            "max_tracking_error_m": [float(v) for v in twin.max_tracking_error_m],
-            "saturation_steps": [int(v) for v in sat],
-            "saturation_s": [float(v) * twin.dt_s for v in sat],
             "saturated": bool((sat > 0).any()),
             "snapshots": list(self._snapshots),
         }

@@ -35,7 +35,6 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from hil.errors import BackendError
 from sim.servo import Servo
 from sim.twin import SATURATION_FRACTION, Twin
 
@@ -182,30 +181,20 @@ class TwinPlant:
         """``twin_<tag>.png`` in the snapshot folder, if one was given; its path."""
         if self.snapshot_dir is None:
             return None
-        path = self.snapshot_dir / f"twin_{tag}.png"
-        try:
-            self.twin.snapshot(path)
-        except OSError as exc:
-            raise BackendError(f"can: cannot write the twin snapshot {path}: {exc.strerror}") from None
-        self.snapshots.append(str(path))
-        return str(path)
+        path = self.twin.snapshot_in(self.snapshot_dir, tag, "can")
+        self.snapshots.append(path)
+        return path
 
     def summary(self) -> dict[str, Any]:
         """The twin's figures under the sim backend's summary keys (+ the stall)."""
         twin = self.twin
         sat = twin.saturation_steps
         return {
-            "physics_hz": twin.physics_hz,
+            **twin.figures(),
             "servo_input": self.servo_input,
             "servo_time_constant_s": self.time_constant_s,
             "servo_command_average_s": self.servo.average_s,
-            "physics_steps": twin.steps,
-            "short_steps": twin.short_steps,
-            "sim_time_s": twin.time_s,
             "max_constraint_gap_m": self.max_gap_m,
-            "max_tracking_error_m": [float(v) for v in twin.max_tracking_error_m],
-            "saturation_steps": [int(v) for v in sat],
-            "saturation_s": [float(v) * twin.dt_s for v in sat],
             "stall_steps": [int(v) for v in self.stall_steps],
             "saturated": bool((sat > 0).any() or (self.stall_steps > 0).any()),
             "peak_force_n": self.peak_force_n,

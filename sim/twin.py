@@ -28,6 +28,7 @@ import os
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -460,6 +461,28 @@ class Twin:
     def snapshot(self, path: str | Path) -> Path:
         """Write a PNG picture of the present state."""
         return write_png(path, self.snapshot_rgb())
+
+    def snapshot_in(self, directory: Path, tag: str, who: str) -> str:
+        """``twin_<tag>.png`` in ``directory``, its path; a failed write is ``who``'s error."""
+        path = directory / f"twin_{tag}.png"
+        try:
+            self.snapshot(path)
+        except OSError as exc:
+            raise BackendError(f"{who}: cannot write the twin snapshot {path}: {exc.strerror}") from None
+        return str(path)
+
+    def figures(self) -> dict[str, Any]:
+        """The physics' running figures, under the summary keys of both backends it serves."""
+        sat = self.saturation_steps
+        return {
+            "physics_hz": self.physics_hz,
+            "physics_steps": self.steps,
+            "short_steps": self.short_steps,
+            "sim_time_s": self.time_s,
+            "max_tracking_error_m": [float(v) for v in self.max_tracking_error_m],
+            "saturation_steps": [int(v) for v in sat],
+            "saturation_s": [float(v) * self.dt_s for v in sat],
+        }
 
     @property
     def connected(self) -> bool:

@@ -241,15 +241,17 @@ def sc_drive_reboot(config: Config, platform: Platform, out: Path) -> Result:
     return _can_fault_result(res, Lockstep(config, platform, out, arm=arm).run(), 3, (0x8100, 0x8250))
 
 
-def sc_bus_error(config: Config, platform: Platform, out: Path) -> Result:
-    res = Result("bus-error", "the master's adapter goes bus-off at t = 3 s "
-                 "(python-can send raises CanOperationError)",
-                 "run ends with a fault (exit 1); drives stop on their own (heartbeat consumer, 350 ms)")
+def _with_failing_adapter(config: Config, platform: Platform, out: Path, *, fail_send: bool,
+                          fail_recv: bool = False
+                          ) -> tuple[Lockstep, BaseException | None, FailingBus | None]:
+    """Run test2 with the master's own bus swapped at the injection tick for a FailingBus
+    (there is no option for it: only the drives' bus can be wrapped); what escaped, if
+    anything, and the FailingBus."""
     holder: list[FailingBus] = []
 
     def arm(ls: Lockstep) -> None:
         net = ls.backend.network
-        fb = FailingBus(net.bus)
+        fb = FailingBus(net.bus, fail_recv=fail_recv, fail_send=fail_send)
         net.bus = fb
         fb.armed = True
         holder.append(fb)
@@ -260,6 +262,14 @@ def sc_bus_error(config: Config, platform: Platform, out: Path) -> Result:
     except Exception as exc:  # the finding: what escapes the run loop
         escaped = exc
         ls.rows = read_telemetry(out / "telemetry.csv")
+    return ls, escaped, holder[0] if holder else None
+
+
+def sc_bus_error(config: Config, platform: Platform, out: Path) -> Result:
+    res = Result("bus-error", "the master's adapter goes bus-off at t = 3 s "
+                 "(python-can send raises CanOperationError)",
+                 "run ends with a fault (exit 1); drives stop on their own (heartbeat consumer, 350 ms)")
+    ls, escaped, fb = _with_failing_adapter(config, platform, out, fail_send=True)
     record_limits(res, ls.rows, ls.summary or None, platform.stroke_m)
     drives_safe, after = _drives_left_alone(ls)
     res.safe_state = "every drive in FAULT by its heartbeat consumer (master silent), servo unpowered"
@@ -270,7 +280,7 @@ def sc_bus_error(config: Config, platform: Platform, out: Path) -> Result:
     else:
         res.observed = (f"exit {ls.summary.get('exit_code')}; "
                         + "; ".join(ls.summary.get("faults", [])[:1]))
-    res.detail.append(f"send errors raised: {holder[0].send_errors if holder else 0}")
+    res.detail.append(f"send errors raised: {fb.send_errors if fb else 0}")
     res.detail.append("drives left alone after the master's bus died: "
                       + ("all FAULT 0x8130, pulses off" if drives_safe else "NOT all faulted"))
     return res.finish(**{
@@ -286,21 +296,7 @@ def sc_bus_error_recv(config: Config, platform: Platform, out: Path) -> Result:
                  "(python-can recv raises CanOperationError; send still works)",
                  "run ends with a fault (exit 1) naming the receive error; the quick stop still "
                  "goes out to all six; then, master silent, every drive FAULT 0x8130")
-    holder: list[FailingBus] = []
-
-    def arm(ls: Lockstep) -> None:
-        net = ls.backend.network
-        fb = FailingBus(net.bus, fail_recv=True, fail_send=False)
-        net.bus = fb
-        fb.armed = True
-        holder.append(fb)
-    ls = Lockstep(config, platform, out, arm=arm)
-    escaped: BaseException | None = None
-    try:
-        ls.run()
-    except Exception as exc:  # the finding: what escapes the run loop
-        escaped = exc
-        ls.rows = read_telemetry(out / "telemetry.csv")
+    ls, escaped, fb = _with_failing_adapter(config, platform, out, fail_send=False, fail_recv=True)
     record_limits(res, ls.rows, ls.summary or None, platform.stroke_m)
     faults = list(ls.summary.get("faults", [])) if escaped is None else []
     stopped = ls.drive_states()  # before the harness steps them on alone
@@ -311,7 +307,7 @@ def sc_bus_error_recv(config: Config, platform: Platform, out: Path) -> Result:
     res.safe_state = "all six quick-stopped by the master, then FAULT by their heartbeat consumers"
     res.observed = (f"{type(escaped).__name__} escaped the run loop: {escaped}" if escaped is not None
                     else f"exit {ls.summary.get('exit_code')}; " + "; ".join(faults[:1]))
-    res.detail.append(f"receive errors raised: {holder[0].recv_errors if holder else 0}")
+    res.detail.append(f"receive errors raised: {fb.recv_errors if fb else 0}")
     res.detail.append(f"drive states after the run: {', '.join(stopped)}")
     if after is not None:
         res.detail.append(f"then FAULT 0x8130 on their own after {1000 * after:.0f} ms")

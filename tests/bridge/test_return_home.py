@@ -20,8 +20,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.backends import create_backend
-from hil.backends.base import Backend, Feedback, Setpoint
 from hil.clock import SteppedClock
 from hil.config import Config
 from hil.errors import EXIT_INTERRUPTED
@@ -34,6 +32,7 @@ from hil.motion import MotionSource, PlannedMotion, plan_run
 from hil.runloop import Runner, RunResult
 from hil.stopflag import StopFlag
 from hil.workspace import evaluate
+from tests.bridge.recording import Recorder
 from trajectories import library
 from trajectories.planner import plan_move
 
@@ -49,50 +48,16 @@ STOPS_PER_RUN = 40
 AUDIT_WINDOW = range(135, 186, 2)
 
 
-class _Calls(Backend):
-    """The mirror, noting the order of the seam's calls: the run must end disabled, then closed."""
-
-    name = "mirror"
-
-    def __init__(self, config: Config, platform: Platform) -> None:
-        self.inner = create_backend("mirror", config, platform)
-        self.calls: list[str] = []
-
-    def connect(self) -> None:
-        self.calls.append("connect")
-        self.inner.connect()
-
-    def enable(self) -> Feedback:
-        self.calls.append("enable")
-        return self.inner.enable()
-
-    def write(self, setpoint: Setpoint) -> None:
-        if self.calls[-1] != "write":
-            self.calls.append("write")
-        self.inner.write(setpoint)
-
-    def read(self) -> Feedback:
-        return self.inner.read()
-
-    def disable(self) -> None:
-        self.calls.append("disable")
-        self.inner.disable()
-
-    def close(self) -> None:
-        self.calls.append("close")
-        self.inner.close()
-
-
 def _stopped_run(config: Config, platform: Platform, source: Callable[[np.ndarray], MotionSource],
                  clock: SteppedClock, stop_tick: int,
-                 out: Path) -> tuple[RunResult, _Calls, list[dict[str, str]]]:
+                 out: Path) -> tuple[RunResult, Recorder, list[dict[str, str]]]:
     flag = StopFlag()
 
     def hook(k: int, _t: float) -> None:
         if k == stop_tick:
             flag.request("SIGINT")
 
-    backend = _Calls(config, platform)
+    backend = Recorder(config, platform)
     result = Runner(config, platform, backend, clock, source,
                     rate_hz=RATE_HZ, out_dir=out, stop=flag, on_tick=hook, clock_name="sim").run()
     with (out / "telemetry.csv").open() as fh:
@@ -100,7 +65,7 @@ def _stopped_run(config: Config, platform: Platform, source: Callable[[np.ndarra
     return result, backend, rows
 
 
-def _check_return(config: Config, result: RunResult, backend: _Calls, rows: list[dict[str, str]],
+def _check_return(config: Config, result: RunResult, backend: Recorder, rows: list[dict[str, str]],
                   stop_tick: int) -> tuple[float, float]:
     """Every property of a controlled stop at ``stop_tick``; (worst jerk / limit, worst leg speed)."""
     s = result.summary

@@ -7,16 +7,17 @@ import numpy as np
 import pytest
 
 from hil.backends import create_backend
-from hil.backends.base import Backend, BackendOptions, Feedback, Setpoint
+from hil.backends.base import BackendOptions, Setpoint
 from hil.clock import SteppedClock
 from hil.config import Config
-from hil.errors import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, DriveFault, InputError
+from hil.errors import EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK, InputError
 from hil.geometry import Platform
 from hil.kinematics import inverse_kinematics
 from hil.motion import PlannedMotion, plan_run
 from hil.runloop import Runner
 from hil.stopflag import StopFlag
 from hil.telemetry import COLUMNS
+from tests.bridge.recording import Recorder
 from trajectories import library
 
 REQUIRED = (
@@ -127,47 +128,10 @@ def test_second_stop_disables_at_once(config: Config, platform: Platform) -> Non
     assert any("immediate disable" in e for e in result.summary["events"])
 
 
-class _Recorder(Backend):
-    """The mirror, recording everything sent, optionally failing at a given write."""
-
-    name = "recorder"
-
-    def __init__(self, config: Config, platform: Platform, fail_at: int | None = None) -> None:
-        self.inner = create_backend("mirror", config, platform)
-        self.sent: list[Setpoint] = []
-        self.fail_at = fail_at
-        self.calls: list[str] = []
-
-    def connect(self) -> None:
-        self.calls.append("connect")
-        self.inner.connect()
-
-    def enable(self) -> Feedback:
-        self.calls.append("enable")
-        return self.inner.enable()
-
-    def write(self, setpoint: Setpoint) -> None:
-        if self.fail_at is not None and len(self.sent) == self.fail_at:
-            raise DriveFault(3, 0x8611, "following error")
-        self.sent.append(setpoint)
-        self.inner.write(setpoint)
-
-    def read(self) -> Feedback:
-        return self.inner.read()
-
-    def disable(self) -> None:
-        self.calls.append("disable")
-        self.inner.disable()
-
-    def close(self) -> None:
-        self.calls.append("close")
-        self.inner.close()
-
-
 def test_guard_stops_a_bad_trajectory_before_it_is_sent(config: Config, platform: Platform,
                                                          tmp_path: Path) -> None:
     # test1 taken literally overruns leg 3; run it without its pre-flight check.
-    rec = _Recorder(config, platform)
+    rec = Recorder(config, platform)
     result = _runner(config, platform, "test1", tmp_path, backend=rec).run()
     assert result.exit_code == EXIT_FAULT
     s = result.summary
@@ -181,7 +145,7 @@ def test_guard_stops_a_bad_trajectory_before_it_is_sent(config: Config, platform
 
 
 def test_backend_fault_ends_with_node_code_meaning(config: Config, platform: Platform) -> None:
-    rec = _Recorder(config, platform, fail_at=100)
+    rec = Recorder(config, platform, fail_at=100)
     result = _runner(config, platform, "test2", None, backend=rec).run()
     assert result.exit_code == EXIT_FAULT
     assert result.summary["faults"] == ["node 3: fault 0x8611 (following error)"]
@@ -259,7 +223,7 @@ def test_a_failing_source_ends_in_a_return_home(config: Config, platform: Platfo
         def summary(self) -> dict[str, str]:
             return {"kind": "flaky"}
 
-    rec = _Recorder(config, platform)
+    rec = Recorder(config, platform)
     result = Runner(config, platform, rec, SteppedClock(), Flaky, rate_hz=50.0).run()
     s = result.summary
     assert result.exit_code == EXIT_FAULT
@@ -280,7 +244,7 @@ def test_a_stall_returns_home_from_where_the_legs_held(config: Config, platform:
         if k == 150:
             clock.advance(0.2)  # the process did not run for 200 ms
 
-    rec = _Recorder(config, platform)
+    rec = Recorder(config, platform)
     result = Runner(config, platform, rec, clock, source, rate_hz=50.0, on_tick=stall).run()
     s = result.summary
     assert result.exit_code == EXIT_FAULT and s["stopped_by"] == "stall"
@@ -290,7 +254,7 @@ def test_a_stall_returns_home_from_where_the_legs_held(config: Config, platform:
     # the first setpoint after the stall is where the legs held, not a jump down the timeline
     assert max(abs(a - b) for a, b in zip(rec.sent[150].stroke_m, held, strict=True)) < 1e-9
     assert max(abs(x) for x in rec.sent[-1].stroke_m) < 1e-9
-    small = Runner(config, platform, _Recorder(config, platform), SteppedClock(), source,
+    small = Runner(config, platform, Recorder(config, platform), SteppedClock(), source,
                    rate_hz=50.0).run()
     assert small.exit_code == EXIT_OK
 
@@ -307,7 +271,7 @@ def test_skipped_deadlines_delay_the_motion_instead_of_jumping_it(config: Config
         if k == 100:
             clock.advance(0.065)  # under max_stall_s: deadlines are skipped, the run goes on
 
-    rec = _Recorder(config, platform)
+    rec = Recorder(config, platform)
     result = Runner(config, platform, rec, clock, source, rate_hz=50.0, on_tick=hiccup).run()
     s = result.summary
     # woken at 2.045 s for tick 100 (due 2.00 s): ticks 100 and 101 dropped, 102 runs
