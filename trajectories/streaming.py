@@ -23,6 +23,19 @@ jerk-limited stop there overshoots it. So each tick's next state is accepted
 only if the hardest stop from it (``Tracker.brake``) stays inside the workspace
 all the way; otherwise the tick brakes from the present state, whose own stop
 was checked a tick earlier. Starting at rest inside, every pose sent is inside.
+
+Legs: the pose limits are a box, and coordinates inside it can add up on one
+leg past the actuator (``trajectories.legspeed``). The same hardest stop is
+therefore also checked leg by leg against ``planner.max_leg_speed_m_s``, at
+every sample, so no state sent has a leg over it and none has a stop that
+would take one over (a stop can: a coordinate that stops sooner can leave the
+others' contributions to a leg uncancelled). Braking at the limit every other
+tick would make the jerk bang-bang, so when the plan's state fails that check,
+or the follower is already *governing* and the target still asks the legs for
+more than ``GOVERN_FRACTION`` of the limit, the tick instead glides
+(``Tracker.glide``) toward the velocity the follower wants, scaled as a whole
+until it fits the legs (``legspeed.aim``): mode ``govern``. The glide's state
+is checked the same way, and braking stays the last resort.
 """
 
 from __future__ import annotations
@@ -35,6 +48,7 @@ import numpy.typing as npt
 from hil.errors import PlanningError
 from hil.geometry import Platform
 from hil.workspace import evaluate, require_reachable
+from trajectories.legspeed import aim, leg_speeds
 from trajectories.planner import DOFS, check_rate, finite_vector
 from trajectories.relative import MIN_TICKS, RelativePlanner
 from trajectories.tracking import Tracker
@@ -48,6 +62,10 @@ CLAMP_POINTS = 32
 # BRAKE_MAX_POINTS: a stop at these speeds moves well under a millimetre between points.
 BRAKE_POINTS_PER_TICK = 2
 BRAKE_MAX_POINTS = 64
+# While governing, the aim puts the most-loaded leg at this fraction of the limit:
+# close enough to use the legs, far enough that the glide's approach rarely has
+# to be braked.
+GOVERN_FRACTION = 0.95
 
 
 def clamp_to_workspace(platform: Platform, start: Array, target: Array) -> tuple[Array, bool]:
@@ -78,9 +96,12 @@ class Follower:
     ``state`` (relative to the target), ``unsynced`` (a jump: each coordinate
     on its own), ``absolute`` (the relative plan's next state would have broken
     a limit: planned straight to the target, ``Tracker.step``), ``rest`` (a
-    clamped target) and ``brake``. ``clamped`` counts targets outside the
-    workspace; ``braked`` counts ticks spent braking because the planned next
-    state could not have stopped inside.
+    clamped target), ``govern`` (the target asks the legs for too much) and
+    ``brake``. ``clamped`` counts targets outside the workspace; ``braked``
+    counts ticks spent braking because the planned next state could not have
+    stopped inside the workspace with every leg within its speed limit.
+    ``govern=False`` brakes where it would govern: the legs are held either way,
+    and ``stewart-hil bench --only legs`` compares the two.
     """
 
     def __init__(
@@ -93,10 +114,14 @@ class Follower:
         predict: bool = True,
         jump_ticks: float = 5.0,
         time_constant_s: float = 0.1,
+        govern: bool = True,
     ) -> None:
         self.dt = check_rate(rate_hz)
         self.platform = platform
         self.predict = predict
+        self.max_leg_speed_m_s = float(config.planner.max_leg_speed_m_s)
+        # Off only to measure what governing is for (the legs are held either way).
+        self.govern = govern
         self.tracker = Tracker(
             config.planner, rate_hz, jump_ticks=jump_ticks, time_constant_s=time_constant_s
         )
@@ -120,12 +145,17 @@ class Follower:
         self._prev_vel: Array | None = None
 
     def can_stop_inside(self, state: State) -> bool:
-        """Whether the hardest stop from ``state`` keeps every pose on the way reachable."""
+        """Whether the hardest stop from ``state`` keeps every pose on the way reachable
+        and every leg within its speed limit (``state`` itself is the stop's first sample)."""
         traj = self.tracker.brake(state).traj
         n = int(min(BRAKE_MAX_POINTS, np.ceil(traj.duration / self.dt * BRAKE_POINTS_PER_TICK) + 1))
         ts = np.linspace(0.0, traj.duration, max(n, 2))
-        poses = np.array([traj.at_time(float(t))[0] for t in ts])
-        return bool(evaluate(self.platform, poses).ok.all())
+        samples = [traj.at_time(float(t)) for t in ts]
+        poses = np.array([x[0] for x in samples])
+        if not bool(evaluate(self.platform, poses).ok.all()):
+            return False
+        speeds = leg_speeds(self.platform, poses, np.array([x[1] for x in samples]))
+        return bool(speeds.max() <= self.max_leg_speed_m_s)
 
     @property
     def state(self) -> State:
@@ -170,6 +200,23 @@ class Follower:
         step = self.tracker.step(here, target)
         return state_at(step.traj, self.dt), "absolute", None
 
+    def _want(self, here: State, target: State) -> Array:
+        """The velocity toward ``target`` (the state wanted one tick on): its own plus a pull."""
+        pos, vel, _ = target
+        dt = self.dt
+        coast = here[0] + here[1] * dt + 0.5 * here[2] * dt * dt
+        v, _ = self.tracker.feasible(vel + self.tracker.gain * (pos - coast), np.zeros(DOFS))
+        return v
+
+    def _govern(self, here: State, want: Array) -> State | None:
+        """One tick gliding toward ``want`` scaled to fit the legs; None if that breaks a limit."""
+        scaled, _ = aim(self.platform, here[0], want, self.max_leg_speed_m_s, GOVERN_FRACTION)
+        try:
+            nxt = state_at(self.tracker.glide(here, scaled).traj, self.dt)
+        except PlanningError:
+            return None
+        return nxt if self.relative.within_limits(nxt) else None
+
     def update(
         self, target_pose: object, target_vel: object = None, target_acc: object = None
     ) -> State:
@@ -189,7 +236,19 @@ class Follower:
             nxt, mode = state_at(step.traj, self.dt), step.mode
         else:
             nxt, mode, promise = self._follow(here, (pos, vel, acc))
-        if not self.can_stop_inside(nxt):
+        safe: bool | None = None
+        if self.govern and not was_clamped:
+            want = self._want(here, (pos, vel, acc))
+            # Governing goes on while the target still asks too much, not just until
+            # one plan passes: leaving at once would brake and govern by turns.
+            governing = self.last_mode == "govern" and bool(
+                aim(self.platform, self.pose, want, self.max_leg_speed_m_s,
+                    GOVERN_FRACTION)[1] > GOVERN_FRACTION * self.max_leg_speed_m_s)
+            if governing or not (safe := self.can_stop_inside(nxt)):
+                glide = self._govern(here, want)
+                if glide is not None:
+                    nxt, mode, promise, safe = glide, "govern", None, None
+        if not (safe if safe is not None else self.can_stop_inside(nxt)):
             self.braked += 1
             step = self.tracker.brake(here)
             nxt, mode, promise = state_at(step.traj, self.dt), step.mode, None

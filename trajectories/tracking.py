@@ -31,12 +31,16 @@ Array = npt.NDArray[np.float64]
 # Targets are kept this far inside the limits so Ruckig never sees a boundary case.
 TARGET_LIMIT_FRACTION = 0.98
 HORIZON_TICKS = 3
+# A glide reaches its velocity over at least this many ticks: it is re-aimed every
+# tick, and reaching each aim within one would make the jerk bang-bang tick by tick.
+GLIDE_TICKS = 3
 
 
 @dataclass(frozen=True)
 class Step:
     traj: ruckig.Trajectory  # valid from the present state; sample at one tick
-    mode: str  # "state", "horizon" or "velocity" (after a jump), "rest" (stop at a pose), "brake"
+    mode: str  # "state", "horizon" or "velocity" (after a jump), "rest" (stop at a pose),
+    # "brake", "glide" (to a velocity)
     planned_s: float  # the duration of the state plan (the jump detector's input)
 
 
@@ -75,9 +79,27 @@ class Tracker:
         self._vel_in = make_input(limits)
         self._vel_in.control_interface = ruckig.ControlInterface.Velocity
         self._vel_in.synchronization = ruckig.Synchronization.No
+        self._glide_in = make_input(limits)
+        self._glide_in.control_interface = ruckig.ControlInterface.Velocity
+        self._glide_in.synchronization = ruckig.Synchronization.Time
+        self._glide_in.target_acceleration = [0.0] * DOFS
+        self._glide_in.minimum_duration = GLIDE_TICKS * self.dt
         # Reaching the velocity target sooner would be extrapolated with its
         # acceleration for the rest of the tick, past the velocity limit.
         self._vel_in.minimum_duration = self.dt
+
+    def glide(self, state: State, velocity: Array) -> Step:
+        """Plan toward ``velocity`` at zero acceleration, all coordinates arriving together.
+
+        ``velocity`` is clipped to the limits; Ruckig's velocity interface does not
+        hold them on the way, so the caller checks the state it flies.
+        """
+        gin = self._glide_in
+        set_current(gin, state)
+        v = np.clip(velocity, -self.v_max, self.v_max)
+        gin.target_velocity = [float(x) for x in v]
+        traj = calculate(self._otg, gin, "tracking (glide)")
+        return Step(traj, "glide", traj.duration)
 
     def feasible(self, vel: Array, acc: Array) -> tuple[Array, Array]:
         """Clip a target velocity and acceleration to a state Ruckig accepts.

@@ -15,4 +15,5 @@ SECTIONS: dict[str, str] = {
     "can": "hil.canmaster.bench",
     "gc": "hil.bench.gc",
     "mavlink": "hil.mavlink.bench",
+    "legs": "hil.mavlink.benchlegs",
 }

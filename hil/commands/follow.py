@@ -133,7 +133,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {'follower':<20} {f['tracking_max_err_mm']:.3f} mm / "
               f"{f['tracking_max_err_deg']:.3f}° max off the cue; "
               f"{s['follower']['jumps']:d} jumps, {s['follower']['clamped']:d} clamped, "
-              f"{s['follower']['braked']:d} braked at the boundary")
+              f"{s['follower']['mode_counts'].get('govern', 0):d} held to the legs' speed, "
+              f"{s['follower']['braked']:d} braked")
     if out_dir is not None:
         print(f"wrote {out_dir / 'telemetry.csv'} and {out_dir / 'summary.json'}")
     return result.exit_code

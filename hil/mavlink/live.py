@@ -332,9 +332,8 @@ class LiveMotion:
         d = np.abs(pose - self.neutral)
         self.max_dev_m = max(self.max_dev_m, float(d[:3].max()))
         self.max_dev_rad = max(self.max_dev_rad, float(d[3:].max()))
-        # The follower keeps the pose limits (velocity, acceleration, jerk per axis),
-        # not the legs': a combined motion can ask a leg for more. Counted here so
-        # summary.json shows it; the planned phases are leg-limited and pre-flown.
+        # The follower holds every leg to the planner's leg speed (the cue may ask
+        # more); counted here from the state sent, so summary.json shows that it did.
         _, jac = pose_jacobian(self.platform, pose[None, :])
         leg = float(np.max(np.abs(jac[0] @ vel)))
         self.peak_leg_speed = max(self.peak_leg_speed, leg)

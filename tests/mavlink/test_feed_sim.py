@@ -329,6 +329,7 @@ def column(rows: list[dict[str, str]], prefix: str) -> np.ndarray:
 
 def assert_safe(s: dict[str, Any], rows: list[dict[str, str]], platform: Platform) -> None:
     assert s["limit_violations"] == 0 and s["guard_refusals"] == 0 and s["faults"] == []
+    assert s["follow"]["ticks_over_leg_limit"] == 0  # every leg within its speed
     assert bool(evaluate(platform, column(rows, "cmd")).ok.all())
     strokes = np.array([[float(r[f"cmd_stroke{i}_m"]) for i in range(1, 7)] for r in rows])
     assert strokes.min() >= -1e-9 and strokes.max() <= platform.stroke_m + 1e-9

@@ -155,6 +155,8 @@ def assert_safe(summary: dict[str, Any], rows: list[dict[str, str]], platform: P
     assert summary["limit_violations"] == 0
     assert summary["guard_refusals"] == 0
     assert summary["faults"] == []
+    # Every leg within the planner's leg speed, whatever the cue asked.
+    assert summary["follow"]["ticks_over_leg_limit"] == 0
     p = poses(rows)
     assert np.isfinite(p).all()
     assert bool(evaluate(platform, p).ok.all())  # every commanded pose inside the workspace
@@ -363,8 +365,10 @@ def test_live_motion_is_deterministic_and_parks_within_the_leg_limits(
     silence = f["silence_to_neutral_s"][0]
     assert config.mavlink.loss_timeout_s < silence <= (config.mavlink.loss_timeout_s
                                                        + config.mavlink.fade_out_s + 0.3)
-    # Ramp-in and park are planned straight from rest, held to the leg limits.
-    assert s1["peak_leg_speed_m_s"] <= config.actuator.max_speed_m_s
+    # Ramp-in and park are planned straight from rest, held to the leg limits, and the
+    # follower holds the legs to them too (to the planned moves' sampling margin).
+    assert s1["peak_leg_speed_m_s"] <= config.planner.max_leg_speed_m_s * 1.001
+    assert f["ticks_over_leg_limit"] == 0
 
 
 def test_skipped_ticks_advance_the_follower_once_each(config: Config, platform: Platform) -> None:

@@ -14,6 +14,7 @@ from hil.mavlink.cue import MotionCue
 from hil.mavlink.frames import VehicleSample
 from hil.mavlink.sender import SyntheticFlight
 from hil.workspace import evaluate
+from trajectories.legspeed import leg_speeds
 from trajectories.limits import PlannerConfig
 from trajectories.planner import calculate, make_input, plan_move, set_current
 from trajectories.streaming import Follower, clamp_to_workspace
@@ -23,7 +24,7 @@ DT = 1 / RATE
 SETTLE = 100  # ticks of start-up (from rest onto a moving target) left out of the checks
 
 
-def circle(platform: Platform, t: float, r: float = 0.05, f: float = 0.5, yaw: float = 0.2):  # type: ignore[no-untyped-def]
+def circle(platform: Platform, t: float, r: float = 0.05, f: float = 0.5, yaw: float = 0.05):  # type: ignore[no-untyped-def]
     w = 2 * math.pi * f
     c, s = math.cos(w * t), math.sin(w * t)
     pos = platform.neutral_pose + np.array([r * c - r, r * s, 0, 0, 0, yaw * s])
@@ -50,6 +51,11 @@ def smooth_target(platform: Platform, limits: PlannerConfig, seed: int):  # type
         pos = platform.neutral_pose + (amp * (s - np.sin(phase))).sum(axis=0)
         return pos, (amp * w * c).sum(axis=0), (-amp * w * w * s).sum(axis=0)
 
+    # And to the legs: coordinates well inside their own limits can add up on one.
+    states = [at(t) for t in np.arange(0.0, 20.0, DT)]
+    peak = leg_speeds(platform, np.array([x[0] for x in states]),
+                      np.array([x[1] for x in states])).max()
+    amp = amp * min(1.0, 0.75 * limits.max_leg_speed_m_s / peak)
     return at
 
 
@@ -171,7 +177,7 @@ def test_small_offset_that_makes_ruckig_leap_is_not_a_jump(
     # The community build's jump: 50 µm off the moving circle, Ruckig's synchronised
     # plan straight to the target's next state leaps far past one tick, though each
     # coordinate alone needs about one. That is the premise, checked first.
-    t0 = 0.7
+    t0 = 0.3
     pos, vel, acc = circle(platform, t0)
     start = pos + np.array([5e-5, 5e-5, 0.0, 0.0, 0.0, 5e-5])
     inp = make_input(config.planner)
@@ -255,7 +261,8 @@ def test_planned_move_fed_as_sampled_is_met_exactly(
     rng = np.random.default_rng(seed)
     start = platform.neutral_pose
     goal = start + rng.uniform(-1, 1, 6) * np.array([0.03, 0.03, 0.02, 0.1, 0.1, 0.3])
-    move = plan_move(start, np.zeros(6), np.zeros(6), goal, config.planner, rate_hz=RATE)
+    move = plan_move(start, np.zeros(6), np.zeros(6), goal, config.planner, rate_hz=RATE,
+                     platform=platform)
     follower = Follower(config, platform, RATE, start, predict=False)
     ticks = int(np.ceil(move.duration_s * RATE)) + 10
     worst = 0.0

@@ -1,0 +1,52 @@
+"""Leg speeds of a pose motion, and a velocity aim scaled to fit them. Pure: no clock, no I/O.
+
+The planner's limits are a box, one bound per pose coordinate; the
+actuators' is per leg, l̇ = J(q)·q̇ with J = ∂l/∂pose. Each coordinate alone at
+its limit keeps its most-loaded leg under the leg limit, but several at once
+add up on one leg (`stewart-hil check --limits`: 0.44 m/s with the worst
+signs), and a flight's washout cue does combine them: surge with pitch, sway
+with roll. The follower (``trajectories.streaming``) uses these two functions
+to keep every leg within the limit:
+
+* :func:`leg_speeds` checks a state's hardest stop, sample by sample, along
+  with the workspace: a state whose stop would take a leg past the limit is
+  never sent;
+* :func:`aim` is the velocity the follower steers for while the target asks
+  the legs for more: the target's own velocity plus a proportional pull
+  toward its position, scaled as a whole vector until the most-loaded leg is
+  at ``fraction`` of the limit. Scaling the whole vector keeps the cue's
+  direction, so the rider feels less of the same motion rather than a
+  different one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from hil.geometry import Platform
+from hil.kinematics import pose_jacobian
+
+Array = npt.NDArray[np.float64]
+
+
+def leg_speeds(platform: Platform, poses: Array, velocities: Array) -> Array:
+    """|l̇| per leg, (N, 6), for pose velocities ``velocities`` at ``poses`` (both (N, 6))."""
+    _, jac = pose_jacobian(platform, poses)
+    out: Array = np.abs(np.einsum("nij,nj->ni", jac, velocities))
+    return out
+
+
+def aim(
+    platform: Platform, pose: Array, want: Array, limit_m_s: float, fraction: float
+) -> tuple[Array, float]:
+    """``want`` scaled so no leg at ``pose`` exceeds ``fraction · limit_m_s``; and the unscaled peak.
+
+    ``want`` is returned unchanged when it already fits.
+    """
+    peak = float(leg_speeds(platform, pose[None, :], want[None, :]).max())
+    cap = fraction * limit_m_s
+    if peak <= cap:
+        return want, peak
+    scaled: Array = want * (cap / peak)
+    return scaled, peak
