@@ -21,13 +21,10 @@ bench passes ``beyond_bus_budget``; tests may also pass ``plant`` (a firmware_pr
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import math
 import sys
-import threading
 import time
-from collections.abc import Callable
 from typing import Any
 
 import can
@@ -38,6 +35,8 @@ from hil.canmaster import bringup, busload, frames, power
 from hil.canmaster import objects as od
 from hil.canmaster.bus import MasterNetwork, TrafficLog, check_log_path, open_bus, resolve_settings
 from hil.canmaster.cycle import CODE_COMMUNICATION, Cycle, CycleFault
+from hil.canmaster.heartbeat import MasterHeartbeat
+from hil.canmaster.localdrives import LocalDrives, latency_s
 from hil.config import Config
 from hil.errors import BackendError, DriveFault, InputError
 from hil.geometry import Platform
@@ -47,43 +46,12 @@ log = logging.getLogger(__name__)
 COUNTS_PER_M = 1_000_000  # the drives' position unit: 1 count = 1 um of stroke
 _TRUE = ("1", "true", "yes", "on")
 _SWITCH_INTERVAL_S = 0.0002
-_DRIVE_TICK_S = 0.001  # the in-process drives' time step (their thread's tick)
 
 
 def _flag(value: Any) -> bool:
     if isinstance(value, str):
         return value.lower() in _TRUE
     return bool(value)
-
-
-class _MasterHeartbeat:
-    """The master's heartbeat on the wall clock (in lockstep the cycle sends it on tick time)."""
-
-    def __init__(self, cycle: Cycle, period_s: float) -> None:
-        self.cycle = cycle
-        self.period_s = period_s
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-
-    def start(self) -> None:
-        if self._thread is None:
-            self._stop.clear()
-            self._thread = threading.Thread(target=self._run, name="can-master-heartbeat", daemon=True)
-            self._thread.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-
-    def _run(self) -> None:
-        next_t = time.monotonic()
-        while not self._stop.is_set():
-            with contextlib.suppress(can.CanError, BackendError):
-                self.cycle.master_heartbeat()
-            next_t += self.period_s
-            self._stop.wait(max(0.0, next_t - time.monotonic()))
 
 
 class CanBackend(Backend):
@@ -116,7 +84,6 @@ class CanBackend(Backend):
         self.snapshot_dir = options.get_str("snapshot_dir") if self.twin else None
         self.drives = drives
         self.lockstep = clock == "sim"
-        self._drive_time_s = 0.0
         self.clock_name = clock
         log_path = options.get_str("can_log")
         self.log_path = check_log_path(log_path) if log_path else None
@@ -125,10 +92,8 @@ class CanBackend(Backend):
         self.ids = list(self.cfg.node_ids)
         self.network: MasterNetwork | None = None
         self.cycle: Cycle | None = None
-        self.group: Any = None  # firmware_proto.DriveGroup when the drives are in-process
-        self.plant: Any = None
-        self._drive_bus: can.BusABC | None = None
-        self._heartbeat: _MasterHeartbeat | None = None
+        self.local: LocalDrives | None = None  # the drives, when they are in-process
+        self._heartbeat: MasterHeartbeat | None = None
         self._switch_interval: float | None = None
         self._log: TrafficLog | None = None
         self._state = "closed"
@@ -145,6 +110,16 @@ class CanBackend(Backend):
         self._writes = 0
         self._final: dict[str, Any] | None = None
 
+    @property
+    def group(self) -> Any:
+        """The in-process drives' ``firmware_proto.DriveGroup``, or None."""
+        return self.local.group if self.local is not None else None
+
+    @property
+    def plant(self) -> Any:
+        """What the in-process drives move, or None."""
+        return self.local.plant if self.local is not None else None
+
     # -- the tick period ------------------------------------------------------------------
     @property
     def period_s(self) -> float:
@@ -152,36 +127,12 @@ class CanBackend(Backend):
         return 1.0 / rate
 
     def latency_s(self, period_s: float) -> float:
-        """A reading at tick k is the TPDO sampled at SYNC k: the drive has just reached
-        the setpoint of tick k-1 (one interpolation period), the servo sees it at its
-        next 50 Hz PWM frame (half a frame on average) and closes on it with its own
-        time constant (the lead-screw plant's). The twin's servo takes the demand every
-        drive cycle instead, so no frame: see the branch below."""
+        """See :func:`hil.canmaster.localdrives.latency_s`; external drives are taken to
+        move the lead-screw model's servo."""
         if self._state == "closed" and self._rate_hint is None:
             self._rate_hint = 1.0 / period_s  # the run loop asks before connect: its rate
         plant = self.plant if self.plant is not None else self.options.get("plant")
-        demand = self.twin if plant is None else getattr(plant, "servo_input", "pulse") == "demand"
-        if demand:
-            # The twin's servo follows the drive's demand every drive cycle (no 50 Hz frame),
-            # averaged over one frame, with the config's time constant (sim.servo); a drive
-            # reads the leg as of the last physics step, on average half a step before.
-            lag = (self.config.actuator.time_constant_s + 0.5 / self.config.pwm.frequency_hz
-                   if plant is None else float(getattr(plant, "latency_s", self._servo_tau_s(plant))))
-            return period_s + lag + 0.5 / float(self.config.sim.physics_hz)
-        pwm_half = 0.5 / self.config.pwm.frequency_hz
-        return period_s + pwm_half + self._servo_tau_s(plant)
-
-    @staticmethod
-    def _servo_tau_s(plant: Any) -> float:
-        tau = getattr(plant, "time_constant_s", None)  # the twin's servo model
-        if tau is not None:
-            return float(tau)
-        spec = getattr(plant, "spec", None)
-        if spec is not None:
-            return float(spec.time_constant_s)
-        from firmware_proto.plant import ActuatorSpec
-
-        return ActuatorSpec().time_constant_s
+        return latency_s(self.config, plant, self.twin, period_s)
 
     def budget(self) -> busload.BusBudget:
         return busload.budget(1.0 / self.period_s, self.settings.bitrate, n_drives=len(self.ids),
@@ -255,7 +206,11 @@ class CanBackend(Backend):
                            tpdo_timeout_s=tpdo_timeout)
         self.cycle.target_limits = (0, frames.counts(self.config.actuator.stroke_m))
         if self.drives == "inprocess":
-            self._start_drives()
+            self.local = LocalDrives(
+                self.config, self.platform, self.settings, self.ids, twin=self.twin, gui=self.gui,
+                snapshot_dir=self.snapshot_dir, plant=self.options.get("plant"),
+                start_stroke_m=self.options.get("start_stroke_m"),
+                bus_wrap=self.options.get("drive_bus_wrap"))
         if self.lockstep:
             # One thread: the cycle steps the drives and drains the bus; in between, every
             # frame sent (SDO, NMT) is answered at once, so the bring-up takes no wall time
@@ -270,48 +225,26 @@ class CanBackend(Backend):
             self._switch_interval = sys.getswitchinterval()
             sys.setswitchinterval(_SWITCH_INTERVAL_S)
         net.start()
-        if self.group is not None:
-            self.group.start(tick_s=min(_DRIVE_TICK_S, self.period_s / 2))
-        self._heartbeat = _MasterHeartbeat(self.cycle, self.cfg.heartbeat_period_s)
+        if self.local is not None:
+            self.local.start(self.period_s)
+        self._heartbeat = MasterHeartbeat(self.cycle, self.cfg.heartbeat_period_s)
         self._heartbeat.start()
-
-    def _start_drives(self) -> None:
-        from firmware_proto import DriveGroup
-        from hil.canmaster.drives import make_plant, servo_calibration
-
-        plant = self.options.get("plant")
-        if plant is None:
-            plant = make_plant(self.config, self.platform, twin=self.twin,
-                               start_stroke_m=self.options.get("start_stroke_m"),
-                               gui=self.gui, snapshot_dir=self.snapshot_dir)
-        self.plant = plant
-        servo = servo_calibration(self.config)
-        bus: Any = open_bus(self.settings)
-        self._drive_bus = bus
-        wrap: Callable[[Any], Any] | None = self.options.get("drive_bus_wrap")
-        if wrap is not None:
-            bus = wrap(bus)
-        self.group = DriveGroup(bus, self.ids, plant=self.plant, servo=servo)
 
     def _pump(self) -> None:
         assert self.network is not None
         self.network.pump()
 
     def _step_drives(self, dt_s: float) -> None:
-        # In sub-steps no longer than the drives' own tick on the wall clock: one big step
-        # would collapse the drive's interpolation and its 50 Hz servo frame into the
-        # period and make lockstep look better than real time.
-        n = max(1, math.ceil(dt_s / _DRIVE_TICK_S - 1e-9))
-        for _ in range(n):
-            self.group.step(dt_s / n)
-        self._drive_time_s += dt_s
+        assert self.local is not None
+        self.local.step(dt_s)
 
     def _drive_time(self) -> float:
         """Lockstep: the drives' simulated time, which stamps the CAN log."""
-        return self._drive_time_s
+        return self.local.time_s if self.local is not None else 0.0
 
     def _answer_now(self) -> None:
-        self.group.step(0.0)
+        assert self.local is not None
+        self.local.answer_now()
         self._pump()
 
     # -- enable ---------------------------------------------------------------------------------
@@ -358,11 +291,8 @@ class CanBackend(Backend):
         return self._feedback(self._t_s)
 
     def _twin_snapshot(self, tag: str) -> None:
-        snap = getattr(self.plant, "snapshot", None) if self.twin else None
-        if snap is not None:
-            # Not halfway through a physics step of the drives' own thread (wall clock).
-            with self.group.locked() if self.group is not None else contextlib.nullcontext():
-                snap(tag)
+        if self.local is not None:
+            self.local.snapshot(tag)
 
     # -- the run ---------------------------------------------------------------------------------
     def write(self, setpoint: Setpoint) -> None:
@@ -461,26 +391,19 @@ class CanBackend(Backend):
             return
         if self._heartbeat is not None:
             self._heartbeat.stop()
-        if self.group is not None:
-            with contextlib.suppress(Exception):
-                self.group.stop()
+        if self.local is not None:
+            self.local.stop()
         self._final = self._summary_now()
         if self.network is not None:
             self.network.close()
             self.network = None
-        if self._drive_bus is not None:
-            with contextlib.suppress(Exception):
-                self._drive_bus.shutdown()
-            self._drive_bus = None
+        if self.local is not None:
+            self.local.close()
         if self._log is not None:
             self._log.stop()
         if self._switch_interval is not None:
             sys.setswitchinterval(self._switch_interval)
             self._switch_interval = None
-        close_plant = getattr(self.plant, "close", None)
-        if close_plant is not None:
-            with contextlib.suppress(Exception):
-                close_plant()
         self._state = "closed"
 
     # -- reporting -------------------------------------------------------------------------------
@@ -513,15 +436,8 @@ class CanBackend(Backend):
                        send_errors=self.network.send_errors)
         if self._log is not None:
             out["can_log_frames"] = self._log.frames
-        if self.group is not None:
-            out["drive_send_errors"] = self.group.send_errors
-        if self.twin and self.plant is not None:
-            # The sim backend's twin figures under its keys (saturation, gap, forces).
-            twin_summary = getattr(self.plant, "summary", None)
-            out.update(twin_summary() if callable(twin_summary)
-                       else {"max_constraint_gap_m": getattr(self.plant, "max_gap_m", None)})
-            out["drive_peak_load_n"] = {str(n): v for n, v in self.group.peak_loads_n().items()} \
-                if self.group is not None else None
+        if self.local is not None:
+            out.update(self.local.summary())
         return out
 
     def summary(self) -> dict[str, Any]:
