@@ -13,6 +13,7 @@ The clock is injected (seconds, monotonic); nothing here sleeps.
 
 from __future__ import annotations
 
+import ipaddress
 import os
 
 # MAVLink 2 from the first packet: pymavlink reads this when it is imported.
@@ -71,6 +72,14 @@ def parse_connection(connection: str) -> tuple[str, int | None]:
         host, sep, port = rest.rpartition(":")
         if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
             raise InputError(f"MAVLink connection {connection!r}: expected PREFIX:HOST:PORT")
+        # A dotted number that is no address: pymavlink would take it and then drop
+        # every send silently (its send errors are swallowed).
+        if all(ch.isdigit() or ch == "." for ch in host):
+            try:
+                ipaddress.IPv4Address(host)
+            except ValueError:
+                raise InputError(f"MAVLink connection {connection!r}: {host!r} is not an IPv4 "
+                                 "address (four numbers 0-255, such as 127.0.0.1)") from None
         return c, None
     if c.startswith("/dev/") or c.upper().startswith("COM"):
         device, _, baud = c.partition(",")

@@ -356,8 +356,10 @@ def test_connection_strings_sources_and_keys(tmp_path: Path) -> None:
     assert parse_connection("udpin:127.0.0.1:14550") == ("udpin:127.0.0.1:14550", None)
     assert parse_connection("tcp:127.0.0.1:5760") == ("tcp:127.0.0.1:5760", None)
     assert parse_connection("/dev/ttyUSB0,921600") == ("/dev/ttyUSB0", 921600)
+    assert parse_connection("udpout:localhost:14550") == ("udpout:localhost:14550", None)
     for bad in ("", "udpin:14550", "udpin:127.0.0.1:port", "udpin:127.0.0.1:70000",
-                "flight.tlog", "/dev/ttyUSB0,fast"):
+                "flight.tlog", "/dev/ttyUSB0,fast", "udpout:256.1.1.1:14550",
+                "udpout:127.0.0.1.5:14550", "tcp:1.2.3:5760"):
         with pytest.raises(InputError):
             parse_connection(bad)
     assert parse_source("1") == (1, None)
