@@ -20,6 +20,12 @@ from firmware_proto.virtual_drive import ServoCalibration, VirtualDrive
 # Drives talking to each other (loopback) could in principle answer each other
 # forever; a delivery round is cut off well above any real exchange.
 _MAX_ROUND = 256
+# Wall clock: ticks later than this are kept with their time, so a late answer the
+# master saw can be laid beside what held this thread (the host probe's stalls).
+LATE_EVENT_S = 0.005
+MAX_LATE_EVENTS = 1000
+# Frames taken ahead of each tick on the wall clock, at most (a cycle brings 7 to 20).
+MAX_FRAMES_PER_TICK = 64
 
 
 def to_frame(msg: can.Message) -> Frame | None:
@@ -54,6 +60,14 @@ class DriveGroup:
         self.send_errors = 0
         self.frames_in = 0
         self.late_max_s = 0.0  # wall clock: the latest a drive tick ran after it was due
+        # Wall clock: (when due, how late) of ticks over LATE_EVENT_S, in the clock's time;
+        # and the longest a tick's work and a frame's delivery took.
+        self.late_events: list[tuple[float, float]] = []
+        self.advance_max_s = 0.0
+        self.deliver_max_s = 0.0
+        # The longest tick's work, split: drives, plant, frames out (wall clock, s).
+        self.slowest_advance: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self._clock: Callable[[], float] = time.monotonic
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -89,14 +103,21 @@ class DriveGroup:
                 self.deliver(frame)
 
     def _advance(self, dt_s: float) -> None:
+        clock = self._clock
         with self._lock:
+            t0 = clock()
             out = [(n, f) for n, d in self.drives.items() for f in d.advance(dt_s)]
+            t1 = clock()
             self.plant.set_targets(self._targets())
             self.plant.step(dt_s)
             loads = self.plant.forces_n()
             for d in self.drives.values():
                 d.sense_load(loads[d.axis])
+            t2 = clock()
             self._emit(out)
+            t3 = clock()
+        if t3 - t0 > self.slowest_advance[0]:
+            self.slowest_advance = (t3 - t0, t1 - t0, t2 - t1, t3 - t2)
 
     def _targets(self) -> list[float | None]:
         targets: list[float | None] = [None] * self.plant.n_axes
@@ -132,6 +153,7 @@ class DriveGroup:
         if self._thread is not None:
             return
         self._stop.clear()
+        self._clock = clock
         self._thread = threading.Thread(target=self._run, args=(tick_s, clock),
                                         name="virtual-drives", daemon=True)
         self._thread.start()
@@ -142,23 +164,41 @@ class DriveGroup:
             self._thread.join(timeout=2.0)
             self._thread = None
 
+    def _take(self, msg: can.Message | None, clock: Callable[[], float]) -> None:
+        if msg is not None and (frame := to_frame(msg)) is not None:
+            t0 = clock()
+            self.deliver(frame)
+            self.deliver_max_s = max(self.deliver_max_s, clock() - t0)
+
     def _run(self, tick_s: float, clock: Callable[[], float]) -> None:
         last = clock()
         deadline = last + tick_s
         while not self._stop.is_set():
             wait = deadline - clock()
             if wait > 0:
-                msg = self.bus.recv(timeout=wait)
-                if msg is not None and (frame := to_frame(msg)) is not None:
-                    self.deliver(frame)
+                self._take(self.bus.recv(timeout=wait), clock)
                 continue
+            # Frames first, as a drive's CAN interrupt takes them ahead of its control
+            # loop: with a plant slower than the tick (a loaded host, the twin catching
+            # up after a stall) ticks would otherwise follow ticks and a SYNC would wait
+            # unanswered behind them. Bounded, so a flood cannot stop time.
+            for _ in range(MAX_FRAMES_PER_TICK):
+                msg = self.bus.recv(timeout=0)
+                if msg is None:
+                    break
+                self._take(msg, clock)
             now = clock()
-            self.late_max_s = max(self.late_max_s, now - deadline)
+            late = now - deadline
+            self.late_max_s = max(self.late_max_s, late)
+            if late > LATE_EVENT_S and len(self.late_events) < MAX_LATE_EVENTS:
+                self.late_events.append((deadline, late))
             self._advance(now - last)
+            done = clock()
+            self.advance_max_s = max(self.advance_max_s, done - now)
             last = now
             deadline += tick_s
-            if deadline < now:  # fell behind (slow host): skip, do not burst
-                deadline = now + tick_s
+            if deadline < done:  # fell behind (slow host or plant): skip, do not burst
+                deadline = done + tick_s
 
     def __enter__(self) -> DriveGroup:
         self.start()

@@ -228,6 +228,39 @@ def test_wall_clock_thread(buses: tuple[can.BusABC, can.BusABC]) -> None:
     assert {m.arbitration_id for m in beats} == {0x701, 0x702}
 
 
+class SlowPlant(RecordingPlant):
+    """A plant that takes longer per step than the drives' tick (a loaded host)."""
+
+    def step(self, dt_s: float) -> None:
+        super().step(dt_s)
+        time.sleep(0.003)
+
+
+def test_frames_are_answered_while_the_plant_is_slower_than_the_tick(
+        buses: tuple[can.BusABC, can.BusABC]) -> None:
+    # With every tick's work longer than the tick, the thread used to run tick after
+    # tick and never read the bus: a SYNC went unanswered until the master faulted.
+    drives_bus, master = buses
+    plant = SlowPlant()
+    group = DriveGroup(drives_bus, [1, 2], plant=plant)
+    _recv_all(master)
+    with group:
+        time.sleep(0.05)  # behind from the start
+        for _ in range(5):
+            master.send(can.Message(arbitration_id=0x601, data=frames.sdo_upload(1, 0x1000, 0).data,
+                                    is_extended_id=False))
+            reply = None
+            deadline = time.monotonic() + 2.0
+            while reply is None and time.monotonic() < deadline:
+                m = master.recv(0.1)
+                if m is not None and m.arbitration_id == 0x581:
+                    reply = m
+            assert reply is not None and bytes(reply.data[4:]) == b"\x92\x01\x02\x00"
+    assert plant.steps > 10  # time went on all the while
+    assert group.advance_max_s >= 0.003  # and the slow ticks are on record
+    assert group.slowest_advance[2] >= 0.003  # in the plant's share
+
+
 def test_parse_nodes() -> None:
     assert parse_nodes("1-6") == NODES
     assert parse_nodes("2-4,6") == [2, 3, 4, 6]
