@@ -208,6 +208,17 @@ class Follower:
         v, _ = self.tracker.feasible(vel + self.tracker.gain * (pos - coast), np.zeros(DOFS))
         return v
 
+    def _still_governing(self, want: Array) -> bool:
+        """Governed last tick, and the target still asks the legs for too much.
+
+        Governing goes on until the target's own demand fits, not just until one
+        plan passes: leaving at once would brake and govern by turns.
+        """
+        if self.last_mode != "govern":
+            return False
+        _, peak = aim(self.platform, self.pose, want, self.max_leg_speed_m_s, GOVERN_FRACTION)
+        return peak > GOVERN_FRACTION * self.max_leg_speed_m_s
+
     def _govern(self, here: State, want: Array) -> State | None:
         """One tick gliding toward ``want`` scaled to fit the legs; None if that breaks a limit."""
         scaled, _ = aim(self.platform, here[0], want, self.max_leg_speed_m_s, GOVERN_FRACTION)
@@ -236,19 +247,16 @@ class Follower:
             nxt, mode = state_at(step.traj, self.dt), step.mode
         else:
             nxt, mode, promise = self._follow(here, (pos, vel, acc))
-        safe: bool | None = None
+        checked: State | None = None  # a state whose stop was checked and kept the limits
         if self.govern and not was_clamped:
             want = self._want(here, (pos, vel, acc))
-            # Governing goes on while the target still asks too much, not just until
-            # one plan passes: leaving at once would brake and govern by turns.
-            governing = self.last_mode == "govern" and bool(
-                aim(self.platform, self.pose, want, self.max_leg_speed_m_s,
-                    GOVERN_FRACTION)[1] > GOVERN_FRACTION * self.max_leg_speed_m_s)
-            if governing or not (safe := self.can_stop_inside(nxt)):
+            if self._still_governing(want) or not self.can_stop_inside(nxt):
                 glide = self._govern(here, want)
                 if glide is not None:
-                    nxt, mode, promise, safe = glide, "govern", None, None
-        if not (safe if safe is not None else self.can_stop_inside(nxt)):
+                    nxt, mode, promise = glide, "govern", None
+            else:
+                checked = nxt
+        if nxt is not checked and not self.can_stop_inside(nxt):
             self.braked += 1
             step = self.tracker.brake(here)
             nxt, mode, promise = state_at(step.traj, self.dt), step.mode, None
