@@ -79,14 +79,14 @@ class Tracker:
         self._vel_in = make_input(limits)
         self._vel_in.control_interface = ruckig.ControlInterface.Velocity
         self._vel_in.synchronization = ruckig.Synchronization.No
+        # Reaching the velocity target sooner would be extrapolated with its
+        # acceleration for the rest of the tick, past the velocity limit.
+        self._vel_in.minimum_duration = self.dt
         self._glide_in = make_input(limits)
         self._glide_in.control_interface = ruckig.ControlInterface.Velocity
         self._glide_in.synchronization = ruckig.Synchronization.Time
         self._glide_in.target_acceleration = [0.0] * DOFS
         self._glide_in.minimum_duration = GLIDE_TICKS * self.dt
-        # Reaching the velocity target sooner would be extrapolated with its
-        # acceleration for the rest of the tick, past the velocity limit.
-        self._vel_in.minimum_duration = self.dt
 
     def glide(self, state: State, velocity: Array) -> Step:
         """Plan toward ``velocity`` at zero acceleration, all coordinates arriving together.
