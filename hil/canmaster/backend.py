@@ -70,9 +70,9 @@ class CanBackend(Backend):
                                                else "external")
         if drives not in ("inprocess", "external"):
             raise InputError(f"can: --drives {drives!r}: must be inprocess or external")
+        # With external drives, --twin says they move the twin (stewart-hil servos --twin):
+        # the master cannot see it, but the legs' lag behind a command depends on it.
         self.twin = _flag(options.get("twin", False))
-        if drives == "external" and self.twin:
-            raise InputError("can: --twin needs the virtual drives in this process (--drives inprocess)")
         if drives == "external" and clock == "sim":
             raise InputError("can: --clock sim steps the drives itself: it needs --drives inprocess")
         if drives == "external" and self.settings.interface == "virtual":
@@ -82,6 +82,9 @@ class CanBackend(Backend):
         if self.gui and not self.twin:
             raise InputError("can: --gui shows the twin: it needs --twin")
         self.snapshot_dir = options.get_str("snapshot_dir") if self.twin else None
+        if drives == "external" and (self.gui or self.snapshot_dir):
+            raise InputError("can: --gui and --snapshot show the twin in this process; with "
+                             "--drives external it runs in the drives' (stewart-hil servos --twin)")
         self.drives = drives
         self.lockstep = clock == "sim"
         self.clock_name = clock

@@ -319,8 +319,10 @@ def plan_parts(
             return Part(name, [*cli, *master, *on_drives(d), "--out", str(d), *tail], d, d / "can.log",
                         sender=sender, drives=f"in the master's process ({why}); {rt_note}",
                         probe_priority=probe, seconds=seconds, remake=remake)
+        # --twin: the external drives move the twin, so the master aligns its tracking
+        # error with the twin's lag, not the lead-screw servo's.
         chain = ["--backend", "can", "--interface", "udp_multicast", "--channel", netns.GROUP,
-                 "--drives", "external", "--can-log", str(d / "can.log")]
+                 "--drives", "external", "--twin", "--can-log", str(d / "can.log")]
         drives = [*cli, "servos", "--twin", "--interface", "udp_multicast", "--channel", netns.GROUP,
                   "--report", str(d / "drives.json"), *rt_drives]
         argv = netns.command([*cli, *master, *chain, "--out", str(d), *tail], d / "peers",

@@ -119,7 +119,10 @@ def test_rate_too_slow_for_the_following_window(backend_factory: Callable[..., C
 
 
 @pytest.mark.parametrize(("options", "needle"), [
-    ({"twin": True, "drives": "external", "interface": "udp_multicast"}, "--twin needs"),
+    ({"twin": True, "gui": True, "drives": "external", "interface": "udp_multicast",
+      "clock": "wall"}, "with --drives external it runs in the drives'"),
+    ({"twin": True, "snapshot_dir": "x", "drives": "external", "interface": "udp_multicast",
+      "clock": "wall"}, "with --drives external it runs in the drives'"),
     ({"drives": "external", "interface": "udp_multicast"}, "--clock sim steps the drives"),
     ({"drives": "external", "clock": "wall"}, "virtual interface is in-process only"),
     ({"drives": "elsewhere"}, "must be inprocess or external"),
@@ -128,6 +131,20 @@ def test_inconsistent_options(backend_factory: Callable[..., CanBackend], option
                               needle: str) -> None:
     with pytest.raises(InputError, match=needle):
         backend_factory(**options)
+
+
+def test_external_drives_moving_the_twin_lag_as_the_twin_does(
+        backend_factory: Callable[..., CanBackend], config: Config) -> None:
+    # The master cannot see what external drives move; --twin tells it, for the legs' lag.
+    ext = {"drives": "external", "interface": "udp_multicast", "clock": "wall"}
+    twin = backend_factory(twin=True, **ext).latency_s(0.02)
+    assert twin == pytest.approx(backend_factory(twin=True).latency_s(0.02))
+    assert twin == pytest.approx(0.02 + config.actuator.time_constant_s
+                                 + 0.5 / config.pwm.frequency_hz + 0.5 / config.sim.physics_hz)
+    # Without it: the lead-screw servo's, which waits for the 50 Hz frame.
+    assert backend_factory(**ext).latency_s(0.02) == pytest.approx(
+        backend_factory().latency_s(0.02))
+    assert backend_factory(**ext).latency_s(0.02) > twin
 
 
 def test_plant_left_unmoved_when_unpowered(backend_factory: Callable[..., CanBackend]) -> None:
