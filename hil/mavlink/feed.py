@@ -233,9 +233,10 @@ class MavlinkFeed:
             else:
                 self._parse(data, now)
         if batch is not None:
-            self.superseded += batch.superseded
             for data in batch:
                 self._parse(data, now)
+            # After the walk: the cap on decodes counts what it leaves out as it goes.
+            self.superseded += batch.superseded
         self._update_health(now)
         self._heartbeat(now)
         if self._fresh and self.ok:

@@ -32,7 +32,7 @@ from hil.mavlink.frames import (
     decode,
 )
 from hil.mavlink.signing import NEW_STREAM_SLACK_TICKS, TICKS_PER_S, wall_ticks
-from hil.mavlink.triage import Newest, carries_heartbeat, headers
+from hil.mavlink.triage import JUNK_TAIL, Newest, carries_heartbeat, headers
 from tests.fuzz.mavgen import Link, Motion, Packer, drain_to_sentinel, encode, motions
 
 CONFIG = MavlinkConfig()
@@ -107,7 +107,14 @@ def packet(heartbeat: bool, form: str, m: Motion) -> bytes:
 @given(st.binary(max_size=300))
 @settings(max_examples=300)
 def test_triage_reads_any_bytes(blob: bytes) -> None:
-    assert carries_heartbeat(blob) in (True, False)
+    kind = headers(blob)
+    # At most 16 packets and one junk tail, and the tail only last; nothing read as a
+    # heartbeat but a header that says so.
+    assert len(kind) <= 17 and JUNK_TAIL not in kind[:-1]
+    assert all(0 <= s < 256 and 0 <= c < 256 and 0 <= m < 1 << 24
+               for s, c, m in kind if (s, c, m) != JUNK_TAIL)
+    assert carries_heartbeat(blob) == any(h != JUNK_TAIL and h[2] == 0 for h in kind)
+    assert (kind == ()) == (blob == b"")
 
 
 @given(st.lists(packets, min_size=1, max_size=4), st.binary(max_size=8))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import random
@@ -266,6 +267,29 @@ def test_a_flood_of_junk_never_pushes_the_vehicle_out(pair: tuple[MavlinkFeed, M
     # One kind of junk: only its newest max_decode_per_kind were decoded (as garbage).
     assert feed.drops["garbage"] == min(feed.config.max_decode_per_kind, total - 1)
     assert feed.superseded == 220 - feed.drops["garbage"]
+
+
+def test_datagrams_the_decode_cap_leaves_out_are_counted_superseded(
+        pair: tuple[MavlinkFeed, MotionSender]) -> None:
+    # The per-poll cap (not the per-kind one) leaves junk undecoded: each one is counted.
+    feed, sender = pair
+    sender.heartbeat()
+    pump(feed, lambda: feed.source is not None)
+    feed.config = dataclasses.replace(feed.config, max_decode_per_poll=8)
+    junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        addr = feed.local_address
+        assert addr is not None
+        for _ in range(30):
+            junk.sendto(b"\x00" * 20, ("127.0.0.1", addr[1]))
+        send_attitude(sender, 2.0, roll=0.25)
+        time.sleep(0.1)
+        s = feed.poll()
+    finally:
+        junk.close()
+    assert s is not None and s.attitude_rad[0] == pytest.approx(0.25, abs=1e-6)
+    assert feed.drops["garbage"] == 7  # the vehicle's sample, then 7 of the junk
+    assert feed.superseded == 30 - 7 and feed.summary()["superseded"] == 23
 
 
 def test_loss_and_recovery_and_a_sender_restart(
