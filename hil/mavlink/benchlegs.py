@@ -44,13 +44,13 @@ PROFILE_NAMES = ("turbulence", "turns")
 UNBOUNDED_LEG_M_S = 1e3
 
 
-def cue_of(config: Config, platform: Platform, profile: str, seconds: float) -> list[tuple[Array, ...]]:
-    """The washout cue of ``profile`` flown for ``seconds``, one (pose, vel, acc) per tick."""
+def cue_of(config: Config, platform: Platform, flight: Flight, ticks: int) -> list[tuple[Array, ...]]:
+    """The washout cue of ``flight`` for ``ticks`` ticks at ``RATE_HZ``, one (pose, vel, acc)
+    per tick, as ``follow`` makes it from an IMU-fed feed (6 DOF). Pure."""
     dt = 1.0 / RATE_HZ
-    flight = Flight(PROFILES[profile], seed=1)
     cue = MotionCue(config.cueing, config.mavlink, platform.neutral_pose)
     out: list[tuple[Array, ...]] = []
-    for k in range(round(seconds * RATE_HZ)):
+    for k in range(ticks):
         s = flight.step(dt)
         sample = VehicleSample(k * dt, s.attitude_rad, s.rates_rad_s, s.specific_force_m_s2,
                                "HIGHRES_IMU", s.velocity_ned_m_s)
@@ -97,7 +97,7 @@ def run_bench(config: Config, platform: Platform, *, seconds: float = FLIGHT_S) 
     unbounded = config.replace("planner", max_leg_speed_m_s=UNBOUNDED_LEG_M_S)
     out: dict[str, Any] = {"flight_s": seconds, "rate_hz": RATE_HZ}
     for name in PROFILE_NAMES:
-        cue = cue_of(config, platform, name, seconds)
+        cue = cue_of(config, platform, Flight(PROFILES[name], seed=1), round(seconds * RATE_HZ))
         speeds = leg_speeds(platform, np.array([c[0] for c in cue]),
                             np.array([c[1] for c in cue])).max(axis=1)
         out[name] = {

@@ -11,9 +11,8 @@ from traj_checks import assert_within_limits, fd_rates
 from hil.config import Config
 from hil.geometry import Platform
 from hil.kinematics import inverse_kinematics
-from hil.mavlink.cue import MotionCue
+from hil.mavlink.benchlegs import cue_of, run_bench
 from hil.mavlink.flights import Flight
-from hil.mavlink.frames import VehicleSample
 from hil.mavlink.profiles import PROFILES
 from hil.workspace import evaluate
 from trajectories.legspeed import aim, leg_speeds
@@ -150,14 +149,7 @@ def test_random_fast_targets_never_take_a_leg_over(
 def test_a_turbulent_flights_cue_is_held_to_the_legs(config: Config, platform: Platform) -> None:
     # The case that faulted a drive in the wall-clock soak: a flight's washout cue
     # (feed-sim's turbulence profile) asks some legs for more than 0.09 m/s.
-    flight = Flight(PROFILES["turbulence"], seed=1)
-    cue = MotionCue(config.cueing, config.mavlink, platform.neutral_pose)
-    states = []
-    for k in range(1500):
-        s = flight.step(DT)
-        o = cue.step(VehicleSample(k * DT, s.attitude_rad, s.rates_rad_s, s.specific_force_m_s2,
-                                   "HIGHRES_IMU", s.velocity_ned_m_s), True, DT)
-        states.append((o.pose, o.vel, o.acc))
+    states = cue_of(config, platform, Flight(PROFILES["turbulence"], seed=1), 1500)
     assert target_peak(platform, lambda k: states[k], len(states)) > \
         1.2 * config.planner.max_leg_speed_m_s
     follower = Follower(config, platform, RATE, platform.neutral_pose)
@@ -174,7 +166,6 @@ def test_a_turbulent_flights_cue_is_held_to_the_legs(config: Config, platform: P
 
 def test_the_legs_bench_section_measures_all_three_followers(
         config: Config, platform: Platform) -> None:
-    from hil.mavlink.benchlegs import run_bench
     figures = run_bench(config, platform, seconds=3.0)
     for name in ("turbulence", "turns"):
         f = figures[name]

@@ -10,8 +10,7 @@ from traj_checks import assert_within_limits, fd_rates
 from hil.config import Config
 from hil.errors import PlanningError, WorkspaceError
 from hil.geometry import Platform
-from hil.mavlink.cue import MotionCue
-from hil.mavlink.frames import VehicleSample
+from hil.mavlink.benchlegs import cue_of
 from hil.mavlink.sender import SyntheticFlight
 from hil.workspace import evaluate
 from trajectories.legspeed import leg_speeds
@@ -61,16 +60,7 @@ def smooth_target(platform: Platform, limits: PlannerConfig, seed: int):  # type
 
 def cue_feed(config: Config, platform: Platform, ticks: int) -> list[tuple[np.ndarray, ...]]:
     """What ``stewart-hil follow`` feeds the follower: the washout cue of a synthetic flight."""
-    flight = SyntheticFlight(seed=2)
-    cue = MotionCue(config.cueing, config.mavlink, platform.neutral_pose)
-    out = []
-    for k in range(ticks):
-        s = flight.step(DT)
-        sample = VehicleSample(k * DT, s.attitude_rad, s.rates_rad_s, s.specific_force_m_s2,
-                               "HIGHRES_IMU", s.velocity_ned_m_s)
-        o = cue.step(sample, True, DT)
-        out.append((o.pose, o.vel, o.acc))
-    return out
+    return cue_of(config, platform, SyntheticFlight(seed=2), ticks)
 
 
 def staircase_flips(jerk: np.ndarray, floor: np.ndarray) -> int:
