@@ -49,6 +49,7 @@ import ruckig
 
 from trajectories.limits import PlannerConfig
 from trajectories.planner import DOFS, calculate, check_rate, make_input, set_current
+from trajectories.tracking import feasible_state
 from trajectories.trajectory import State
 
 Array = npt.NDArray[np.float64]
@@ -133,10 +134,7 @@ class RelativePlanner:
         move at them (a planned move does), the offset plan then has only the
         other way to go, and ``within_limits`` has the last word.
         """
-        v = np.clip(vel, -self.v_max, self.v_max)
-        room = np.maximum(self.v_max - np.abs(v), 0.0)
-        a_lim = np.minimum(self.a_max, np.sqrt(2.0 * self.j_max * room))
-        return v, np.clip(acc, -a_lim, a_lim)
+        return feasible_state(vel, acc, self.v_max, self.a_max, self.j_max)
 
     def within_limits(self, state: State) -> bool:
         """Velocity and acceleration within the limits, and the velocity limit still keepable.

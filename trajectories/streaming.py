@@ -200,30 +200,14 @@ class Follower:
         step = self.tracker.step(here, target)
         return state_at(step.traj, self.dt), "absolute", None
 
-    def _want(self, here: State, target: State) -> Array:
-        """The velocity toward ``target`` (the state wanted one tick on): its own plus a pull."""
-        pos, vel, _ = target
-        dt = self.dt
-        coast = here[0] + here[1] * dt + 0.5 * here[2] * dt * dt
-        v, _ = self.tracker.feasible(vel + self.tracker.gain * (pos - coast), np.zeros(DOFS))
-        return v
+    def _fit(self, want: Array) -> tuple[Array, float]:
+        """``want`` scaled to fit the legs at the present pose, and its unscaled peak."""
+        return aim(self.platform, self.pose, want, self.max_leg_speed_m_s, GOVERN_FRACTION)
 
-    def _still_governing(self, want: Array) -> bool:
-        """Governed last tick, and the target still asks the legs for too much.
-
-        Governing goes on until the target's own demand fits, not just until one
-        plan passes: leaving at once would brake and govern by turns.
-        """
-        if self.last_mode != "govern":
-            return False
-        _, peak = aim(self.platform, self.pose, want, self.max_leg_speed_m_s, GOVERN_FRACTION)
-        return peak > GOVERN_FRACTION * self.max_leg_speed_m_s
-
-    def _govern(self, here: State, want: Array) -> State | None:
-        """One tick gliding toward ``want`` scaled to fit the legs; None if that breaks a limit."""
-        scaled, _ = aim(self.platform, here[0], want, self.max_leg_speed_m_s, GOVERN_FRACTION)
+    def _glide(self, here: State, velocity: Array) -> State | None:
+        """One tick gliding toward ``velocity``; None if that breaks a limit."""
         try:
-            nxt = state_at(self.tracker.glide(here, scaled).traj, self.dt)
+            nxt = state_at(self.tracker.glide(here, velocity).traj, self.dt)
         except PlanningError:
             return None
         return nxt if self.relative.within_limits(nxt) else None
@@ -247,16 +231,18 @@ class Follower:
             nxt, mode = state_at(step.traj, self.dt), step.mode
         else:
             nxt, mode, promise = self._follow(here, (pos, vel, acc))
-        checked: State | None = None  # a state whose stop was checked and kept the limits
+        safe: bool | None = None  # whether ``nxt`` can stop within the limits; None: not checked
         if self.govern and not was_clamped:
-            want = self._want(here, (pos, vel, acc))
-            if self._still_governing(want) or not self.can_stop_inside(nxt):
-                glide = self._govern(here, want)
+            want = self.tracker.pull(here, (pos, vel, acc))
+            # Governing goes on while the target asks the legs for too much, not just
+            # until one plan passes: leaving at once would brake and govern by turns.
+            fitted = self._fit(want) if self.last_mode == "govern" else None
+            still = fitted is not None and fitted[1] > GOVERN_FRACTION * self.max_leg_speed_m_s
+            if still or not (safe := self.can_stop_inside(nxt)):
+                glide = self._glide(here, (fitted or self._fit(want))[0])
                 if glide is not None:
-                    nxt, mode, promise = glide, "govern", None
-            else:
-                checked = nxt
-        if nxt is not checked and not self.can_stop_inside(nxt):
+                    nxt, mode, promise, safe = glide, "govern", None, None
+        if not (self.can_stop_inside(nxt) if safe is None else safe):
             self.braked += 1
             step = self.tracker.brake(here)
             nxt, mode, promise = state_at(step.traj, self.dt), step.mode, None

@@ -36,6 +36,19 @@ HORIZON_TICKS = 3
 GLIDE_TICKS = 3
 
 
+def feasible_state(vel: Array, acc: Array, v_max: Array, a_max: Array,
+                   j_max: Array) -> tuple[Array, Array]:
+    """Clip a velocity and acceleration to a state the limits can hold.
+
+    Arriving with acceleration a means a velocity a²/2j away a moment before or
+    after, so |v| + a²/2j must stay within the velocity limit.
+    """
+    v = np.clip(vel, -v_max, v_max)
+    room = np.maximum(v_max - np.abs(v), 0.0)
+    a_lim = np.minimum(a_max, np.sqrt(2.0 * j_max * room))
+    return v, np.clip(acc, -a_lim, a_lim)
+
+
 @dataclass(frozen=True)
 class Step:
     traj: ruckig.Trajectory  # valid from the present state; sample at one tick
@@ -102,16 +115,20 @@ class Tracker:
         return Step(traj, "glide", traj.duration)
 
     def feasible(self, vel: Array, acc: Array) -> tuple[Array, Array]:
-        """Clip a target velocity and acceleration to a state Ruckig accepts.
+        """Clip a target velocity and acceleration to a state Ruckig accepts (a margin
+        inside the limits: :func:`feasible_state`)."""
+        return feasible_state(vel, acc, self.v_max, self.a_max, self.j_max)
 
-        Arriving with acceleration a means a velocity a²/2j away a moment
-        before or after, so |v| + a²/2j must stay within the velocity limit.
+    def pull(self, state: State, target: State) -> Array:
+        """The velocity toward ``target`` (the state wanted one tick on): its own plus a
+        proportional correction, clipped to the limits.
+
+        The target is for one tick ahead: it is compared with where the present state
+        would be then, or a steady lag of one tick remains.
         """
-        v = np.clip(vel, -self.v_max, self.v_max)
-        room = np.maximum(self.v_max - np.abs(v), 0.0)
-        a_lim = np.minimum(self.a_max, np.sqrt(2.0 * self.j_max * room))
-        a = np.clip(acc, -a_lim, a_lim)
-        return v, a
+        coast = state[0] + state[1] * self.dt + 0.5 * state[2] * self.dt**2
+        v, _ = self.feasible(target[1] + self.gain * (target[0] - coast), np.zeros(DOFS))
+        return v
 
     def rest(self, state: State, pose: Array) -> Step:
         """Plan to stop at ``pose`` as fast as the limits allow."""
@@ -153,10 +170,8 @@ class Tracker:
             return Step(traj, "horizon", planned)
         # The target's own acceleration is fed forward so that, once the position
         # error has closed, the velocity plan follows the target without lag.
-        # The target is for one tick ahead: compare it with where the present
-        # state would be then, or a steady lag of one tick remains.
-        coast = state[0] + state[1] * self.dt + 0.5 * state[2] * self.dt**2
-        vc, ac = self.feasible(tv + self.gain * (target[0] - coast), ta)
+        vc = self.pull(state, (target[0], tv, ta))
+        _, ac = self.feasible(vc, ta)
         vin = self._vel_in
         set_current(vin, state)
         vin.target_velocity = [float(x) for x in vc]
