@@ -63,7 +63,6 @@ class DriveGroup:
         # Wall clock: (when due, how late) of ticks over LATE_EVENT_S, in the clock's time;
         # and the longest a tick's work and a frame's delivery took.
         self.late_events: list[tuple[float, float]] = []
-        self.advance_max_s = 0.0
         self.deliver_max_s = 0.0
         # The longest tick's work, split: drives, plant, frames out (wall clock, s).
         self.slowest_advance: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
@@ -96,11 +95,12 @@ class DriveGroup:
             self.frames_in += 1
             self._emit([(n, f) for n, d in self.drives.items() for f in d.receive(frame)])
 
-    def _drain(self) -> None:
-        while (msg := self.bus.recv(timeout=0)) is not None:
-            frame = to_frame(msg)
-            if frame is not None:
-                self.deliver(frame)
+    def _drain(self, limit: int | None = None) -> None:
+        """Deliver what is waiting on the bus (at most ``limit`` frames)."""
+        n = 0
+        while (limit is None or n < limit) and (msg := self.bus.recv(timeout=0)) is not None:
+            self._take(msg)
+            n += 1
 
     def _advance(self, dt_s: float) -> None:
         clock = self._clock
@@ -164,11 +164,11 @@ class DriveGroup:
             self._thread.join(timeout=2.0)
             self._thread = None
 
-    def _take(self, msg: can.Message | None, clock: Callable[[], float]) -> None:
+    def _take(self, msg: can.Message | None) -> None:
         if msg is not None and (frame := to_frame(msg)) is not None:
-            t0 = clock()
+            t0 = self._clock()
             self.deliver(frame)
-            self.deliver_max_s = max(self.deliver_max_s, clock() - t0)
+            self.deliver_max_s = max(self.deliver_max_s, self._clock() - t0)
 
     def _run(self, tick_s: float, clock: Callable[[], float]) -> None:
         last = clock()
@@ -176,17 +176,13 @@ class DriveGroup:
         while not self._stop.is_set():
             wait = deadline - clock()
             if wait > 0:
-                self._take(self.bus.recv(timeout=wait), clock)
+                self._take(self.bus.recv(timeout=wait))
                 continue
             # Frames first, as a drive's CAN interrupt takes them ahead of its control
             # loop: with a plant slower than the tick (a loaded host, the twin catching
             # up after a stall) ticks would otherwise follow ticks and a SYNC would wait
             # unanswered behind them. Bounded, so a flood cannot stop time.
-            for _ in range(MAX_FRAMES_PER_TICK):
-                msg = self.bus.recv(timeout=0)
-                if msg is None:
-                    break
-                self._take(msg, clock)
+            self._drain(MAX_FRAMES_PER_TICK)
             now = clock()
             late = now - deadline
             self.late_max_s = max(self.late_max_s, late)
@@ -194,7 +190,6 @@ class DriveGroup:
                 self.late_events.append((deadline, late))
             self._advance(now - last)
             done = clock()
-            self.advance_max_s = max(self.advance_max_s, done - now)
             last = now
             deadline += tick_s
             if deadline < done:  # fell behind (slow host or plant): skip, do not burst

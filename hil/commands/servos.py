@@ -91,7 +91,6 @@ def final_report(group: Any, uptime_s: float) -> dict[str, Any]:
         "tick_late_max_ms": 1000.0 * group.late_max_s,
         # CLOCK_MONOTONIC when due, and ms late: beside the host probe's stalls
         "late_ticks": [[round(t, 6), round(1000.0 * late, 3)] for t, late in group.late_events],
-        "advance_max_ms": 1000.0 * group.advance_max_s,
         # the slowest tick's work: all, then the drives', the plant's, sending
         "slowest_advance_ms": [round(1000.0 * v, 3) for v in group.slowest_advance],
         "deliver_max_ms": 1000.0 * group.deliver_max_s,

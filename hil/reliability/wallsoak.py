@@ -105,6 +105,13 @@ def combine(name: str, segments: list[dict[str, Any]], stops: list[dict[str, Any
         out["wire"] = {k: sum(w[k] for w in wires) for k in ("ticks", "matched", "lost", "duplicated",
                                                              "wrong", "lost_frames", "duplicated_frames")}
         out["wire"]["ok"] = all(w["ok"] for w in wires)
+    twins = [r["twin"] for r in (s.get("drives_report") for s in segments) if r and r.get("twin")]
+    if twins and out.get("drives_report"):
+        # Each segment's drives are a process of their own: the twin's worst of them all.
+        out["drives_report"] = {**out["drives_report"], "twin": {
+            **out["drives_report"].get("twin", {}),
+            "peak_force_n": max(t["peak_force_n"] for t in twins),
+            "saturated_steps": sum(t.get("saturated_steps") or 0 for t in twins)}}
     hosts = [s["host"] for s in segments if s.get("host")]
     if hosts:
         out["host"] = {

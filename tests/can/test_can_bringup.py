@@ -138,7 +138,11 @@ def test_external_drives_moving_the_twin_lag_as_the_twin_does(
     # The master cannot see what external drives move; --twin tells it, for the legs' lag.
     ext = {"drives": "external", "interface": "udp_multicast", "clock": "wall"}
     twin = backend_factory(twin=True, **ext).latency_s(0.02)
-    assert twin == pytest.approx(backend_factory(twin=True).latency_s(0.02))
+    # The same as the in-process twin's, read from the plant once it is built.
+    local = backend_factory(twin=True)
+    local.connect()
+    assert local.plant is not None and local.plant.servo_input == "demand"
+    assert twin == pytest.approx(local.latency_s(0.02))
     assert twin == pytest.approx(0.02 + config.actuator.time_constant_s
                                  + 0.5 / config.pwm.frequency_hz + 0.5 / config.sim.physics_hz)
     # Without it: the lead-screw servo's, which waits for the 50 Hz frame.

@@ -257,7 +257,7 @@ def test_frames_are_answered_while_the_plant_is_slower_than_the_tick(
                     reply = m
             assert reply is not None and bytes(reply.data[4:]) == b"\x92\x01\x02\x00"
     assert plant.steps > 10  # time went on all the while
-    assert group.advance_max_s >= 0.003  # and the slow ticks are on record
+    assert group.slowest_advance[0] >= 0.003  # and the slow ticks are on record
     assert group.slowest_advance[2] >= 0.003  # in the plant's share
 
 

@@ -61,6 +61,12 @@ def test_segments_add_up_and_pass_only_if_every_stop_was_the_host() -> None:
     b = seg(0, max_err_by_phase={"ramp-in": {"mm": 0.1, "deg": 0.03}, "run": {"mm": 0.4, "deg": 0.04}})
     assert combine("wall-spiral", [a, b], [stop])["max_err_by_phase"] == {
         "ramp-in": {"mm": 0.2, "deg": 0.03}, "run": {"mm": 0.5, "deg": 0.04}}
+    # The twin's peak force and steps at the limit over every segment's drives.
+    twin_a = seg(1, [TPDO], [[1.0, 25.0]],
+                 drives_report={"twin": {"peak_force_n": 240.0, "saturated_steps": 2}})
+    twin_b = seg(0, drives_report={"twin": {"peak_force_n": 150.0, "saturated_steps": 1}})
+    twin = combine("wall-spiral", [twin_a, twin_b], [stop])["drives_report"]["twin"]
+    assert twin == {"peak_force_n": 240.0, "saturated_steps": 3}
     bad = combine("wall-spiral", [first, seg(1, ["node 3: fault 0x8611 (following error)"])], [stop])
     assert bad["exit_code"] == 1
     lost = dict(seg(0), wire={**seg(0)["wire"], "ok": False, "lost": 1})
