@@ -167,7 +167,8 @@ def test_plant_takes_the_pulse_or_the_demand(buses: tuple[can.BusABC, can.BusABC
     pulse = LoadedPlant("pulse")
     _ramp_through(pulse, buses)
     seen = np.array([h[0] for h in pulse.history], dtype=np.float64)
-    assert np.count_nonzero(np.diff(seen)) <= len(seen) / 20 + 1
+    # 100 ms of ramp: five frames, each a step (and no more than one step per frame).
+    assert 4 <= np.count_nonzero(np.diff(seen)) <= len(seen) / 20 + 1
     # "demand": the drive's interpolated demand every cycle, the same mapping (1 um steps).
     channel = f"fw-group-{uuid.uuid4().hex}"
     with can.Bus(interface="virtual", channel=channel) as a, \

@@ -288,7 +288,9 @@ def test_stray_frames_during_bring_up(plan: dict[int, can.Message | str], data: 
 
 
 def stray_once(match: Callable[[can.Message], bool], answer: can.Message
-               ) -> Callable[[can.Message], can.Message | None]:
+               ) -> tuple[Callable[[can.Message], can.Message | None], list[bool]]:
+    """A rule that injects ``answer`` once, on the first frame ``match`` accepts; and a
+    list that holds one True once it has."""
     sent: list[bool] = []
 
     def rule(msg: can.Message) -> can.Message | None:
@@ -296,7 +298,7 @@ def stray_once(match: Callable[[can.Message], bool], answer: can.Message
             return None
         sent.append(True)
         return answer
-    return rule
+    return rule, sent
 
 
 def test_a_stray_tpdo_at_enable_never_becomes_a_target_outside_the_stroke() -> None:
@@ -304,7 +306,9 @@ def test_a_stray_tpdo_at_enable_never_becomes_a_target_outside_the_stroke() -> N
     # enable cycle: the master enables node 1 with target -1 um (RPDO 0x201 0F00FFFFFFFF).
     tpdo1 = can.Message(arbitration_id=od.COB_TPDO1 + 1, is_extended_id=False,
                         data=u16le(0x1237) + i32le(-1))
-    wire = bring_up(rule=stray_once(lambda m: m.arbitration_id == od.COB_RPDO1 + 1, tpdo1))
+    rule, sent = stray_once(lambda m: m.arbitration_id == od.COB_RPDO1 + 1, tpdo1)
+    wire = bring_up(rule=rule)
+    assert sent == [True]  # the stray did go out
     assert all(0 <= x <= TOP for x in wire.master_targets()), min(wire.master_targets())
 
 
@@ -313,7 +317,9 @@ def test_a_stray_sdo_answer_for_the_position_never_becomes_the_target() -> None:
     # writes 0x607A = -5000 by SDO and sends it by RPDO.
     answer = can.Message(arbitration_id=od.COB_SDO_TX + 1, is_extended_id=False,
                          data=bytes([0x43, 0x64, 0x60, 0x00]) + i32le(-5000))
-    wire = bring_up(rule=stray_once(
+    rule, sent = stray_once(
         lambda m: m.arbitration_id == od.COB_SDO_RX + 1 and bytes(m.data[1:4]) == b"\x64\x60\x00",
-        answer))
+        answer)
+    wire = bring_up(rule=rule)
+    assert sent == [True]  # the stray did go out
     assert all(0 <= x <= TOP for x in wire.master_targets()), min(wire.master_targets())
