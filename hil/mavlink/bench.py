@@ -85,9 +85,8 @@ class _TimedMirror(MirrorBackend):
     """The mirror backend; notes when each setpoint reaches it, and after which poll."""
 
     def __init__(self, config: Config, platform: Platform, feed: _TaggedFeed) -> None:
-        strokes = [a - float(h) for a, h in
-                   zip(ik_one(platform, [float(v) for v in platform.neutral_pose]),
-                       platform.home_leg_m, strict=True)]
+        strokes = [float(v) for v in platform.stroke_of(
+            np.asarray(ik_one(platform, [float(v) for v in platform.neutral_pose])))]
         # Starting at neutral: no ramp-in, the first tick already follows.
         super().__init__(config, platform, BackendOptions({"start_stroke_m": strokes}))
         self._feed = feed

@@ -89,8 +89,7 @@ def fly(config: Config, dof: int, stream: list[list[tuple[str, Any]]], out: Path
     rate = config.scheduler.rate_hz
     clock = SteppedClock()
     neutral = PLATFORM.neutral_pose
-    start = [float(x - h) for x, h in zip(ik_one(PLATFORM, list(neutral)), PLATFORM.home_leg_m,
-                                          strict=True)]
+    start = [float(v) for v in PLATFORM.stroke_of(ik_one(PLATFORM, list(neutral)))]
     backend = RecordingMirror(config, PLATFORM, BackendOptions({"start_stroke_m": start}))
     made: list[LiveMotion] = []
     # Half a second past the stream: the feed is lost, the cue fades out, then the park.
