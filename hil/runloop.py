@@ -43,7 +43,7 @@ from hil.guard import Guard, GuardViolation
 from hil.kinematics import forward_kinematics_result, ik_one
 from hil.motion import MotionSource, PlannedMotion, plan_return, plan_stop
 from hil.pwm import duty, motor_angle_deg, pulses_us
-from hil.scheduler import Scheduler
+from hil.scheduler import LatenessStats, Scheduler
 from hil.statics import MassModel, inverse_dynamics
 from hil.stopflag import StopFlag
 from hil.telemetry import TelemetryWriter, TrackingError
@@ -178,6 +178,7 @@ class Runner:
         telemetry = TelemetryWriter(self.out_dir / "telemetry.csv" if self.out_dir else None,
                                     slim=self.slim_telemetry)
         track = TrackingError(self.backend.latency_s(period))
+        sent_lateness = LatenessStats()
         exit_code = EXIT_OK
         stopped_by: str | None = None
         source: MotionSource | None = None
@@ -254,6 +255,11 @@ class Runner:
                     sp = self._command(t, [float(v) for v in pose], [float(v) for v in vel])
                 state = (np.asarray(pose), np.asarray(vel), np.asarray(acc))
                 self._count_sent(sp)
+                # When the setpoint (on CAN, its SYNC) actually goes out: on a wall clock a
+                # host that holds the process inside a tick's work delays it past the
+                # wake-up's lateness, and the legs are sampled then, not at the deadline.
+                sent_late = max(0.0, self.clock.now() - tick.deadline_s)
+                sent_lateness.add(sent_late)
                 self.backend.write(sp)
                 fb = self.backend.read()
                 meas = self._measured_pose(fb, meas_guess)
@@ -268,8 +274,9 @@ class Runner:
                     self._model_dynamics()
                 cmd = [float(v) for v in pose]
                 phase = source.phase(tm)
-                track.add(t, cmd, None if meas is None else [float(v) for v in meas], phase)
-                self._write_row(telemetry, tick, phase, cmd, sp, fb, meas)
+                track.add(t + sent_late, cmd, None if meas is None else [float(v) for v in meas],
+                          phase)
+                self._write_row(telemetry, tick, sent_late, phase, cmd, sp, fb, meas)
                 ticks += 1
                 t_end = t
                 tm_end = tm
@@ -297,6 +304,7 @@ class Runner:
         self._model_dynamics(flush=True)
         summary = self._summary(sched, track, ticks, t_end, stopped_by, exit_code)
         summary["motion_delay_s"] = lag
+        summary.update({f"sent_{k}": v for k, v in sent_lateness.summary_ms().items()})
         summary["gc"] = pauses.as_dict()
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
@@ -345,8 +353,8 @@ class Runner:
             return None
         return res.pose
 
-    def _write_row(self, telemetry: TelemetryWriter, tick: Any, phase: str, cmd: list[float],
-                   sp: Setpoint, fb: Feedback, meas: np.ndarray | None) -> None:
+    def _write_row(self, telemetry: TelemetryWriter, tick: Any, sent_late_s: float, phase: str,
+                   cmd: list[float], sp: Setpoint, fb: Feedback, meas: np.ndarray | None) -> None:
         home = self.platform.home_leg_m
         cmd_legs = [s + float(h) for s, h in zip(sp.stroke_m, home, strict=True)]
         meas_legs = [s + float(h) for s, h in zip(fb.stroke_m, home, strict=True)]
@@ -356,7 +364,7 @@ class Runner:
         act, pwm = self.config.actuator, self.config.pwm
         telemetry.write([
             tick.t_s, *cmd, *cmd_legs, *sp.pulse_us, *meas_legs, *mp, tick.late_s * 1000.0,
-            phase, tick.skipped, *sp.stroke_m, *sp.velocity_m_s, *forces, *body,
+            phase, tick.skipped, sent_late_s * 1000.0, *sp.stroke_m, *sp.velocity_m_s, *forces, *body,
             *(motor_angle_deg(s, act) for s in sp.stroke_m), *(duty(p, pwm) for p in sp.pulse_us),
         ])
 

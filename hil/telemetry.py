@@ -30,6 +30,7 @@ COLUMNS: tuple[str, ...] = (
     # extras
     "phase",
     "skipped",
+    "sent_late_ms",
     *(f"cmd_stroke{i}_m" for i in LEGS),
     *(f"cmd_leg_speed{i}_m_s" for i in LEGS),
     *(f"force{i}_n" for i in LEGS),

@@ -46,9 +46,12 @@ def _run(tmp_path: Path, channel: str, *extra: str,
 
 
 def _legs(out: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per tick: when its setpoint went out (the deadline plus how late it was sent; on
+    the wall clock the host may hold the process inside a tick), commanded and measured
+    legs."""
     with (out / "telemetry.csv").open() as fh:
         rows = list(csv.DictReader(fh))
-    t = np.array([float(r["t_s"]) for r in rows])
+    t = np.array([float(r["t_s"]) + float(r["sent_late_ms"]) / 1000.0 for r in rows])
     cmd = np.array([[float(r[f"cmd_leg{i}_m"]) for i in range(1, 7)] for r in rows])
     meas = np.array([[float(r[f"meas_leg{i}_m"]) for i in range(1, 7)] for r in rows])
     return t, cmd, meas
@@ -56,7 +59,8 @@ def _legs(out: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def _check_tracking(s: dict[str, Any], out: Path) -> float:
     """Measured legs within one tick of the command: against the command one latency
-    earlier, every leg is closer than the largest distance a leg moves in one tick."""
+    before the measurement was taken (its SYNC), every leg is closer than the largest
+    distance a leg moves in one tick."""
     t, cmd, meas = _legs(out)
     one_tick = float(np.abs(np.diff(cmd, axis=0)).max())
     lat = s["tracking_latency_s"]
