@@ -26,6 +26,9 @@ LATE_EVENT_S = 0.005
 MAX_LATE_EVENTS = 1000
 # Frames taken ahead of each tick on the wall clock, at most (a cycle brings 7 to 20).
 MAX_FRAMES_PER_TICK = 64
+# Wall clock: a frame's stamp further ahead of this thread's clock than this is from
+# another clock (an adapter's own) and brings no catching up.
+STAMP_SLACK_S = 0.001
 
 
 def to_frame(msg: can.Message) -> Frame | None:
@@ -67,6 +70,9 @@ class DriveGroup:
         # The longest tick's work, split: drives, plant, frames out (wall clock, s).
         self.slowest_advance: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
         self._clock: Callable[[], float] = time.monotonic
+        self._tick_s = 0.001
+        self._advanced_to = 0.0  # wall clock: the clock time drives and plant have reached
+        self.caught_up = 0  # wall clock: frames that found the plant behind and brought it up
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -154,6 +160,7 @@ class DriveGroup:
             return
         self._stop.clear()
         self._clock = clock
+        self._tick_s = tick_s
         self._thread = threading.Thread(target=self._run, args=(tick_s, clock),
                                         name="virtual-drives", daemon=True)
         self._thread.start()
@@ -166,13 +173,40 @@ class DriveGroup:
 
     def _take(self, msg: can.Message | None) -> None:
         if msg is not None and (frame := to_frame(msg)) is not None:
+            if self._thread is not None:
+                self._catch_up(msg)
             t0 = self._clock()
             self.deliver(frame)
             self.deliver_max_s = max(self.deliver_max_s, self._clock() - t0)
 
+    def _catch_up(self, msg: can.Message) -> None:
+        """Wall clock: a frame stamped over two ticks after the time drives and plant have
+        reached (this thread was held: by the host, by the GIL) finds them brought up to
+        its stamp first. A SYNC is then answered with the legs as they were when it came,
+        not as they were before the hold: a real drive's control loop is never held."""
+        now = self._clock()
+        # python-can stamps frames on the epoch clock (virtual, udp_multicast, socketcan).
+        stamp = msg.timestamp - (time.time() - now)
+        if self._advanced_to + 2 * self._tick_s < stamp <= now + STAMP_SLACK_S:
+            self.caught_up += 1
+            self._advance_to(stamp)
+
+    def _advance_to(self, t: float) -> None:
+        """Wall clock: advance to clock time ``t``, after a hold in steps of one tick (one
+        long step would drive the servo toward the hold's last demand all along), but
+        for one tick of wall time at most: the rest goes in one step, so a plant slower
+        than the tick cannot fall further behind."""
+        t0 = self._clock()
+        while t - self._advanced_to > 2 * self._tick_s and self._clock() - t0 < self._tick_s:
+            self._advance(self._tick_s)
+            self._advanced_to += self._tick_s
+        if t > self._advanced_to:
+            self._advance(t - self._advanced_to)
+            self._advanced_to = t
+
     def _run(self, tick_s: float, clock: Callable[[], float]) -> None:
-        last = clock()
-        deadline = last + tick_s
+        self._advanced_to = clock()
+        deadline = self._advanced_to + tick_s
         while not self._stop.is_set():
             wait = deadline - clock()
             if wait > 0:
@@ -188,9 +222,8 @@ class DriveGroup:
             self.late_max_s = max(self.late_max_s, late)
             if late > LATE_EVENT_S and len(self.late_events) < MAX_LATE_EVENTS:
                 self.late_events.append((deadline, late))
-            self._advance(now - last)
+            self._advance_to(now)
             done = clock()
-            last = now
             deadline += tick_s
             if deadline < done:  # fell behind (slow host or plant): skip, do not burst
                 deadline = done + tick_s

@@ -115,7 +115,9 @@ class LocalDrives:
                 close_plant()
 
     def summary(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"drive_send_errors": self.group.send_errors}
+        out: dict[str, Any] = {"drive_send_errors": self.group.send_errors,
+                               "drive_tick_late_max_ms": 1000.0 * self.group.late_max_s,
+                               "drive_caught_up": self.group.caught_up}
         if self.twin:
             # The sim backend's twin figures under its keys (saturation, gap, forces).
             twin_summary = getattr(self.plant, "summary", None)

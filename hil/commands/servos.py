@@ -94,6 +94,8 @@ def final_report(group: Any, uptime_s: float) -> dict[str, Any]:
         # the slowest tick's work: all, then the drives', the plant's, sending
         "slowest_advance_ms": [round(1000.0 * v, 3) for v in group.slowest_advance],
         "deliver_max_ms": 1000.0 * group.deliver_max_s,
+        # frames that came after this thread was held and brought the plant up to them
+        "caught_up": group.caught_up,
         # state, error code, pulse, and the leg's load as the drive last read it
         "nodes": {str(n): {k: v for k, v in d.report().items() if k != "node"}
                   for n, d in group.drives.items()},

@@ -262,6 +262,70 @@ def test_frames_are_answered_while_the_plant_is_slower_than_the_tick(
     assert group.slowest_advance[2] >= 0.003  # in the plant's share
 
 
+class ClockPlant(RecordingPlant):
+    """Every leg moves at SPEED_M_S for as long as the plant is stepped: its position tells
+    how much time the drives' thread has given it."""
+
+    SPEED_M_S = 0.1
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.t_s = 0.0
+
+    def step(self, dt_s: float) -> None:
+        super().step(dt_s)
+        self.t_s += dt_s
+
+    def positions_m(self) -> list[float]:
+        return [0.01 + self.SPEED_M_S * self.t_s] * 6
+
+
+def _answer(master: can.BusABC, sniffer: can.BusABC) -> tuple[float, int]:
+    """The stamp of a SYNC the master has just sent (as the bus stamped it) and the
+    position node 1's TPDO answers it with."""
+    stamp = None
+    pos = None
+    deadline = time.monotonic() + 2.0
+    while (stamp is None or pos is None) and time.monotonic() < deadline:
+        m = sniffer.recv(0.1)
+        if m is not None and m.arbitration_id == 0x080:
+            stamp = m.timestamp
+        elif m is not None and m.arbitration_id == 0x181 and stamp is not None:
+            pos = frames.parse_tpdo1(bytes(m.data))[1]
+    assert stamp is not None and pos is not None
+    return stamp, pos
+
+
+def test_a_sync_after_the_thread_was_held_is_answered_as_of_its_time(
+        buses: tuple[can.BusABC, can.BusABC]) -> None:
+    # The host (or the GIL) holding the drives' thread must not hold the legs: a real
+    # drive's loop runs on. A SYNC that came during the hold used to be answered with
+    # the position from before it: a leg at 0.1 m/s read 2 mm behind after 20 ms.
+    drives_bus, master = buses
+    sniffer = can.Bus(interface="virtual", channel=drives_bus.channel_id)  # type: ignore[attr-defined]
+    plant = ClockPlant()
+    group = DriveGroup(drives_bus, [1], plant=plant)
+    sync = can.Message(arbitration_id=0x080, data=b"", is_extended_id=False)
+    try:
+        with group:
+            master.send(can.Message(arbitration_id=0, data=frames.nmt(frames.NMT_START, 0).data,
+                                    is_extended_id=False))
+            time.sleep(0.05)
+            _recv_all(sniffer)
+            master.send(sync)
+            s1, p1 = _answer(master, sniffer)
+            with group.locked():  # the drives' thread held, as by the host
+                time.sleep(0.02)
+                master.send(sync)
+                time.sleep(0.01)
+            s2, p2 = _answer(master, sniffer)
+    finally:
+        sniffer.shutdown()
+    moved_ms = (p2 - p1) / (ClockPlant.SPEED_M_S * 1000.0)  # 1 count = 1 um
+    assert moved_ms == pytest.approx((s2 - s1) * 1000.0, abs=4.0)
+    assert group.caught_up >= 1
+
+
 def test_parse_nodes() -> None:
     assert parse_nodes("1-6") == NODES
     assert parse_nodes("2-4,6") == [2, 3, 4, 6]
