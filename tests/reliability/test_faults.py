@@ -74,14 +74,20 @@ def test_only_a_host_held_stop_before_the_injection_reruns_a_wall_scenario(
 
     tpdo = "node 1: fault 0x8250 (TPDO1 for SYNC 63 not within 19.0 ms (node(s) 1, 2, 3, 4, 5, 6 silent))"
 
-    def ls(faults: list[str], late_ms: float, injected: float | None) -> Lockstep:
+    def ls(faults: list[str], late_ms: float, injected: float | None, *, sent_ms: float = 0.0,
+           drives_ms: float = 0.0) -> Lockstep:
         run = Lockstep(config, platform, tmp_path)
-        run.summary = {"faults": faults, "late_max_ms": late_ms}
+        run.summary = {"faults": faults, "late_max_ms": late_ms, "sent_late_max_ms": sent_ms,
+                       "backend_summary": {"drive_tick_late_max_ms": drives_ms}}
         run.t_inject = injected
         return run
 
     assert held_before_injection(ls([tpdo], 28.5, None)) == 28.5  # the master itself was held
-    assert held_before_injection(ls([tpdo], 3.0, None)) is None  # the drives were slow: a failure
+    assert held_before_injection(ls([tpdo], 3.0, None, sent_ms=21.0)) == 21.0  # inside its tick
+    # the drives' own thread held (its vCPU taken) while the master ran on
+    assert held_before_injection(ls([tpdo], 3.0, None, drives_ms=17.5)) == 17.5
+    # the drives were slow with no thread held: a failure
+    assert held_before_injection(ls([tpdo], 3.0, None, sent_ms=4.0, drives_ms=6.0)) is None
     assert held_before_injection(ls([tpdo], 28.5, 3.0)) is None  # after the injection: the scenario's
     assert held_before_injection(ls(["node 3: fault 0x8611 (following error)"], 28.5, None)) is None
     assert held_before_injection(ls([], 28.5, None)) is None
