@@ -43,7 +43,13 @@ def test_short_soak_through_the_whole_chain(tmp_path: Path) -> None:
             assert r["drives"].startswith("own process"), r["drives"]
             rep = r["drives_report"]
             assert drives_ended_well(rep), rep
-            assert rep["twin"]["time_s"] > 4.0 and rep["twin"]["max_constraint_gap_m"] < 1e-4
+            # The report is the last segment's: after a host stop, that of the time left.
+            # (host_stops[i] ends segment i, at the time run so far; the last may end one too)
+            n = r["segments"]
+            last_s = r["duration_s"] - (r["host_stops"][n - 2]["after_s"] if n > 1 else 0.0)
+            assert last_s > 0
+            assert rep["twin"]["time_s"] > 0.5 * last_s, (rep["twin"], last_s)
+            assert rep["twin"]["max_constraint_gap_m"] < 1e-4
             assert r["drives_rss_peak_mb"] > 0
             assert r["host"]["worst_ms"] > 0  # the host probe ran beside it
         else:
