@@ -192,14 +192,9 @@ class DriveGroup:
             self._advance_to(stamp)
 
     def _advance_to(self, t: float) -> None:
-        """Wall clock: advance to clock time ``t``, after a hold in steps of one tick (one
-        long step would drive the servo toward the hold's last demand all along), but
-        for one tick of wall time at most: the rest goes in one step, so a plant slower
-        than the tick cannot fall further behind."""
-        t0 = self._clock()
-        while t - self._advanced_to > 2 * self._tick_s and self._clock() - t0 < self._tick_s:
-            self._advance(self._tick_s)
-            self._advanced_to += self._tick_s
+        """Wall clock: advance to clock time ``t`` in one step. Not in tick-long steps
+        after a hold: the frame waiting behind them is a SYNC whose answer is due, and a
+        plant slower than the tick would fall further behind."""
         if t > self._advanced_to:
             self._advance(t - self._advanced_to)
             self._advanced_to = t
