@@ -161,8 +161,7 @@ class DriveGroup:
         self._stop.clear()
         self._clock = clock
         self._tick_s = tick_s
-        self._thread = threading.Thread(target=self._run, args=(tick_s, clock),
-                                        name="virtual-drives", daemon=True)
+        self._thread = threading.Thread(target=self._run, name="virtual-drives", daemon=True)
         self._thread.start()
 
     def stop(self) -> None:
@@ -199,7 +198,8 @@ class DriveGroup:
             self._advance(t - self._advanced_to)
             self._advanced_to = t
 
-    def _run(self, tick_s: float, clock: Callable[[], float]) -> None:
+    def _run(self) -> None:
+        tick_s, clock = self._tick_s, self._clock
         self._advanced_to = clock()
         deadline = self._advanced_to + tick_s
         while not self._stop.is_set():

@@ -280,7 +280,7 @@ class ClockPlant(RecordingPlant):
         return [0.01 + self.SPEED_M_S * self.t_s] * 6
 
 
-def _answer(master: can.BusABC, sniffer: can.BusABC) -> tuple[float, int]:
+def _answer(sniffer: can.BusABC) -> tuple[float, int]:
     """The stamp of a SYNC the master has just sent (as the bus stamped it) and the
     position node 1's TPDO answers it with."""
     stamp = None
@@ -313,12 +313,12 @@ def test_a_sync_after_the_thread_was_held_is_answered_as_of_its_time(
             time.sleep(0.05)
             _recv_all(sniffer)
             master.send(sync)
-            s1, p1 = _answer(master, sniffer)
+            s1, p1 = _answer(sniffer)
             with group.locked():  # the drives' thread held, as by the host
                 time.sleep(0.02)
                 master.send(sync)
                 time.sleep(0.01)
-            s2, p2 = _answer(master, sniffer)
+            s2, p2 = _answer(sniffer)
     finally:
         sniffer.shutdown()
     moved_ms = (p2 - p1) / (ClockPlant.SPEED_M_S * 1000.0)  # 1 count = 1 um
