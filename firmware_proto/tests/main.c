@@ -7,12 +7,12 @@ int unit_checks;
 
 extern const char *vectors_path;
 extern const unit_case nmt_cases[], hb_cases[], sdo_cases[], pdo_cases[], ds402_cases[], csp_cases[],
-    bad_cases[], od_cases[], vector_cases[];
+    bad_cases[], od_cases[], comm_cases[], vector_cases[];
 
 int main(int argc, char **argv)
 {
     const unit_case *suites[] = {od_cases, nmt_cases, hb_cases, sdo_cases, pdo_cases,
-                                 ds402_cases, csp_cases, bad_cases, vector_cases};
+                                 ds402_cases, csp_cases, bad_cases, comm_cases, vector_cases};
     if (argc > 1) {
         vectors_path = argv[1];
     }

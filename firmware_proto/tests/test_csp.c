@@ -181,6 +181,105 @@ static void test_pwm_50hz_and_mapping(void)
     CHECK_EQ(servo_pulse_ns(&d, -5), 1000000);
 }
 
+/* 20 ms interpolation period, enabled at 20 mm, five on-time cycles of +500 counts. */
+static int32_t run_on_time(void)
+{
+    start(&d, &b, 1);
+    CHECK_EQ(sdo_write(&d, &b, 0x60C2, 1, 20, 1), 0);
+    b.position = 20000;
+    enable_csp(&d, &b);
+    int32_t t = 20000;
+    for (int c = 0; c < 5; c++) {
+        t += 500;
+        step_to(t);
+        for (int ms = 0; ms < 20; ms++) {
+            drive_process(&d, 1000);
+            b.position = d.pos_demand;
+            CHECK(d.pos_demand <= t);
+        }
+    }
+    CHECK_EQ(d.pos_demand, t);
+    board_clear(&b);
+    return t;
+}
+
+/* A master stall: the SYNC after the last target comes 60 ms late. The demand reaches the
+ * last target one period after its SYNC and holds there; it never extrapolates past it. */
+static void test_late_syncs_hold_the_last_target(void)
+{
+    int32_t last = run_on_time() + 500;
+    step_to(last);
+    int32_t prev = d.pos_demand;
+    for (int ms = 1; ms <= 60; ms++) {
+        drive_process(&d, 1000);
+        b.position = d.pos_demand;
+        CHECK(d.pos_demand <= last);
+        CHECK(d.pos_demand >= prev);
+        if (ms >= 20) {
+            CHECK_EQ(d.pos_demand, last);
+        }
+        prev = d.pos_demand;
+    }
+    bus_sync(&d); /* a SYNC whose setpoint was lost: nothing new, still held */
+    for (int ms = 0; ms < 60; ms++) {
+        drive_process(&d, 1000);
+        CHECK_EQ(d.pos_demand, last);
+    }
+    /* the master is back, its trajectory three periods on: one period to get there */
+    step_to(last + 1500);
+    drive_process(&d, 10000);
+    CHECK_EQ(d.pos_demand, last + 750);
+    drive_process(&d, 10000);
+    CHECK_EQ(d.pos_demand, last + 1500);
+    drive_process(&d, 30000);
+    CHECK_EQ(d.pos_demand, last + 1500);
+    CHECK_EQ(d.state, DS402_OPERATION_ENABLED);
+}
+
+/* Two RPDOs late, back to back, before one SYNC: taken in order, so the later one is what
+ * that SYNC applies; the earlier one is never a target. */
+static void test_late_rpdos_back_to_back(void)
+{
+    int32_t held = run_on_time();
+    drive_process(&d, 40000); /* stalled: 60 ms since the last SYNC */
+    rpdo(&d, 0x0F, held + 1000);
+    rpdo(&d, 0x0F, held + 1500);
+    CHECK_EQ(d.target, held); /* synchronous: nothing before the SYNC */
+    bus_sync(&d);
+    CHECK_EQ(d.target, held + 1500);
+    drive_process(&d, 10000);
+    CHECK_EQ(d.pos_demand, held + 750); /* halfway to the later one, not to the earlier */
+    drive_process(&d, 10000);
+    CHECK_EQ(d.pos_demand, held + 1500);
+    drive_process(&d, 100000);
+    CHECK_EQ(d.pos_demand, held + 1500);
+    /* the controlword too: quick stop then enable, late -> the enable is what counts */
+    rpdo(&d, 0x02, held + 1500);
+    rpdo(&d, 0x0F, held + 2000);
+    bus_sync(&d);
+    CHECK_EQ(d.state, DS402_OPERATION_ENABLED);
+    CHECK_EQ(d.target, held + 2000);
+    /* and the other way round the quick stop wins */
+    rpdo(&d, 0x0F, held + 2000);
+    rpdo(&d, 0x02, held + 2000);
+    bus_sync(&d);
+    CHECK_EQ(d.state, DS402_QUICK_STOP_ACTIVE);
+}
+
+/* One huge drive_process() (a host that slept) cannot wrap the segment clock backwards. */
+static void test_interpolation_huge_elapsed(void)
+{
+    start(&d, &b, 1);
+    b.position = 20000;
+    enable_csp(&d, &b);
+    step_to(21000);
+    drive_process(&d, 5000);
+    CHECK_EQ(d.pos_demand, 20500);
+    b.position = 20500;
+    drive_process(&d, 0xFFFFFFF0u);
+    CHECK_EQ(d.pos_demand, 21000);
+}
+
 const unit_case csp_cases[] = {
     {"CSP enable at target = actual", test_enable_with_target_equal_actual},
     {"CSP stale target at enable faults", test_enable_with_stale_target_faults},
@@ -191,5 +290,8 @@ const unit_case csp_cases[] = {
     {"CSP following error recovers", test_following_error_recovers_inside_timeout},
     {"CSP software position limits", test_software_limits},
     {"servo PWM 50 Hz and mapping", test_pwm_50hz_and_mapping},
+    {"CSP late SYNCs: hold the last target", test_late_syncs_hold_the_last_target},
+    {"CSP late RPDOs back to back: in order", test_late_rpdos_back_to_back},
+    {"CSP huge elapsed time: no wrap", test_interpolation_huge_elapsed},
     {NULL, NULL},
 };

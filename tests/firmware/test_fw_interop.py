@@ -11,7 +11,7 @@ import canopen
 import pytest
 from canopen.sdo.exceptions import SdoAbortedError
 
-from firmware_proto import DriveGroup, LeadScrewPlant, State402, eds
+from firmware_proto import DriveGroup, LeadScrewPlant, Nmt, State402, eds
 
 NODE = 3
 START_M = 0.050
@@ -69,6 +69,11 @@ def test_identity_and_abort_codes(rig: tuple[canopen.BaseNode402, canopen.Networ
         (0x1017, 0, b"\x01\x00\x00\x00"): 0x06070012,
         (0x6065, 0, b"\x0a\x00\x00\x00"): 0x06090032,
         (0x6060, 0, b"\x07"): 0x06090030,
+        (0x1400, 3, "up"): 0x06090011,  # CiA 301: no inhibit time / reserved sub in an RPDO
+        (0x1400, 4, "up"): 0x06090011,
+        (0x6007, 0, b"\x04\x00"): 0x06090030,
+        (0x6085, 0, b"\x00\x00\x00\x00"): 0x06090032,
+        (0x1029, 1, b"\x03"): 0x06090031,
     }
     for (index, sub, what), code in bad.items():
         with pytest.raises(SdoAbortedError) as err:
@@ -136,3 +141,29 @@ def test_drive_faults_when_master_heartbeat_stops(
     assert err is not None
     time.sleep(0.05)
     assert node.state == "FAULT"
+
+
+def test_drive_stops_then_faults_when_the_rpdos_stop(
+    rig: tuple[canopen.BaseNode402, canopen.Network, DriveGroup],
+) -> None:
+    """What the project's master sets at bring-up (RPDO time-out, 0x6007 = 3 quick stop,
+    0x6085, 0x1029:1 = 0), set by another master that then goes quiet."""
+    node, network, group = rig
+    node.sdo[0x1400][5].raw = 200  # ms; wide, so a loaded machine's wall clock does not trip it
+    node.sdo[0x6007].raw = 3
+    node.sdo[0x6085].raw = 2_000_000  # um/s^2
+    node.sdo[0x1029][1].raw = 0
+    _bring_up(node, network)
+    node.emcy.reset()
+    time.sleep(0.3)
+    assert group.drives[NODE].state == State402.OPERATION_ENABLED  # RPDOs every 5 ms
+    node.rpdo[1].stop()
+    err = node.emcy.wait(0x8250, timeout=1.0)
+    assert err is not None and err.register == 0x11
+    end = time.monotonic() + 2.0
+    while group.drives[NODE].state != State402.FAULT and time.monotonic() < end:
+        time.sleep(0.01)
+    assert group.drives[NODE].state == State402.FAULT
+    assert group.drives[NODE].core.nmt_state == Nmt.PRE_OPERATIONAL
+    assert node.sdo[0x603F].raw == 0x8250
+    assert len([e for e in node.emcy.log if e.code == 0x8250]) == 1

@@ -13,7 +13,8 @@ CASES = vectors.load()
 def test_vector_file_has_every_service() -> None:
     names = {c.name for c in CASES}
     assert {"boot_and_identity", "sdo_aborts", "nmt_and_heartbeat", "csp_enable_and_follow",
-            "stale_target_at_enable_faults", "heartbeat_consumer", "bad_frames"} <= names
+            "stale_target_at_enable_faults", "heartbeat_consumer", "bad_frames",
+            "rpdo_timeout", "abort_connection_quick_stop", "quick_stop_ramp"} <= names
     sent = [f for c in CASES for s in c.steps for f in s.sent]
     kinds = {f.cob_id & 0x780 for f in sent}
     assert {0x080, 0x180, 0x580, 0x700} <= kinds  # EMCY, TPDO, SDO, heartbeat

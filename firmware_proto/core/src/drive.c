@@ -17,6 +17,8 @@
 #define PDO_EXT_FRAME 0x20000000u
 #define PDO_COB_MASK 0x1FFFFFFFu
 
+uint32_t drive_sat_add(uint32_t a, uint32_t b) { return a + b < a ? 0xFFFFFFFFu : a + b; }
+
 void drive_send(drive *d, uint16_t cob_id, const uint8_t *data, uint8_t dlc)
 {
     if (!hal_can_send(d->hal, cob_id, data, dlc)) {
@@ -44,6 +46,7 @@ static void boot_up(drive *d)
     d->hb_cons_armed = false;
     d->hb_cons_timer_us = 0;
     pdo_reset_runtime(d);
+    pdo_watch_stop(d);
     drive_send(d, (uint16_t)(COB_HB + d->node_id), &zero, 1);
 }
 
@@ -73,6 +76,15 @@ void drive_init(drive *d, void *hal, uint8_t node_id, uint32_t serial)
     drive_reset_node(d);
 }
 
+/* NMT state change; PDO handling, and the RPDO time-out with it, ends outside OPERATIONAL. */
+void drive_nmt_enter(drive *d, uint8_t state)
+{
+    if (state != NMT_OPERATIONAL) {
+        pdo_watch_stop(d);
+    }
+    d->nmt = state;
+}
+
 static void nmt_rx(drive *d, const uint8_t *data, uint8_t dlc)
 {
     if (dlc != 2) {
@@ -85,13 +97,13 @@ static void nmt_rx(drive *d, const uint8_t *data, uint8_t dlc)
     }
     switch (data[0]) {
     case 0x01:
-        d->nmt = NMT_OPERATIONAL;
+        drive_nmt_enter(d, NMT_OPERATIONAL);
         break;
     case 0x02:
-        d->nmt = NMT_STOPPED;
+        drive_nmt_enter(d, NMT_STOPPED);
         break;
     case 0x80:
-        d->nmt = NMT_PRE_OPERATIONAL;
+        drive_nmt_enter(d, NMT_PRE_OPERATIONAL);
         break;
     case 0x81:
         drive_reset_node(d);
@@ -118,6 +130,7 @@ static void heartbeat_rx(drive *d, uint8_t node, uint8_t dlc)
     }
     d->hb_cons_armed = true;
     d->hb_cons_timer_us = 0;
+    ds402_comm_restored(d, COMM_ERR_HEARTBEAT);
 }
 
 static bool cob_matches(uint32_t cob_param, uint32_t id)
@@ -175,6 +188,20 @@ void drive_rx(drive *d, uint32_t id, uint8_t flags, const uint8_t *data, uint8_t
     d->cnt.ignored++;
 }
 
+/*
+ * A communication error: the device reaction of 0x6007 first (its EMCY goes out while the
+ * node can still send one), then the NMT reaction of 0x1029:1.
+ */
+static void comm_error(drive *d, uint16_t code, uint8_t reason, uint8_t source)
+{
+    ds402_comm_error(d, code, reason, source);
+    if (d->err_behaviour == ERRB_PRE_OPERATIONAL && d->nmt == NMT_OPERATIONAL) {
+        drive_nmt_enter(d, NMT_PRE_OPERATIONAL);
+    } else if (d->err_behaviour == ERRB_STOPPED) {
+        drive_nmt_enter(d, NMT_STOPPED);
+    }
+}
+
 static void heartbeat_process(drive *d, uint32_t elapsed_us)
 {
     if (d->hb_producer_ms != 0) {
@@ -189,10 +216,10 @@ static void heartbeat_process(drive *d, uint32_t elapsed_us)
     }
     uint32_t limit_ms = d->hb_consumer & 0xFFFFu;
     if (d->hb_cons_armed && limit_ms != 0) {
-        d->hb_cons_timer_us += elapsed_us;
+        d->hb_cons_timer_us = drive_sat_add(d->hb_cons_timer_us, elapsed_us);
         if (d->hb_cons_timer_us > limit_ms * 1000u) {
             d->hb_cons_armed = false;
-            ds402_fault(d, ERR_HEARTBEAT, (uint8_t)((d->hb_consumer >> 16) & 0x7Fu));
+            comm_error(d, ERR_HEARTBEAT, (uint8_t)((d->hb_consumer >> 16) & 0x7Fu), COMM_ERR_HEARTBEAT);
         }
     }
 }
@@ -205,6 +232,9 @@ void drive_process(drive *d, uint32_t elapsed_us)
     /* 402 first: a fault raised below stays in FAULT REACTION until the next call. */
     ds402_process(d, elapsed_us);
     heartbeat_process(d, elapsed_us);
+    if (d->nmt == NMT_OPERATIONAL && pdo_rpdo_timed_out(d, elapsed_us)) {
+        comm_error(d, ERR_RPDO_TIMEOUT, 1u /* RPDO number */, COMM_ERR_RPDO);
+    }
     servo_process(d, elapsed_us);
     if (d->nmt == NMT_OPERATIONAL) {
         pdo_process(d, elapsed_us);
@@ -271,6 +301,8 @@ uint32_t drive_check_write(drive *d, const od_entry *e, int64_t v)
         return (v == 0 || v == 8) ? 0u : 0x06090030u;
     case HOOK_QS_OPTION:
         return (v == 0 || v == 1 || v == 2 || v == 5 || v == 6) ? 0u : 0x06090030u;
+    case HOOK_ABORT_OPTION:
+        return (v >= ABORT_NONE && v <= ABORT_QUICK_STOP) ? 0u : 0x06090030u;
     case HOOK_HB_CONSUMER:
         return ((v >> 16) & 0x7F) == d->node_id ? 0x06040043u : 0u;
     case HOOK_PDO_COB:
@@ -289,6 +321,16 @@ uint32_t drive_check_write(drive *d, const od_entry *e, int64_t v)
         return v <= d->pulse_min_us ? 0x06090036u : 0u;
     default:
         return 0;
+    }
+}
+
+/* CiA 301: an RPDO's deadline monitoring starts at the next RPDO received after it was
+ * configured (as CANopenNode does); an error its old watch raised goes with it. */
+static void rpdo_reconfigured(drive *d, const od_entry *e)
+{
+    if (pdo_is_rx(e)) {
+        pdo_watch_stop(d);
+        ds402_comm_restored(d, COMM_ERR_RPDO);
     }
 }
 
@@ -311,11 +353,16 @@ void drive_after_write(drive *d, const od_entry *e)
     case HOOK_HB_CONSUMER:
         d->hb_cons_armed = false;
         d->hb_cons_timer_us = 0;
+        ds402_comm_restored(d, COMM_ERR_HEARTBEAT); /* the watch that raised it is withdrawn */
         break;
     case HOOK_PDO_COB:
     case HOOK_PDO_TRANS:
     case HOOK_PDO_COUNT:
         pdo_reset_runtime(d);
+        rpdo_reconfigured(d, e);
+        break;
+    case HOOK_PDO_PARAM:
+        rpdo_reconfigured(d, e);
         break;
     case HOOK_CLEAR_COUNTERS:
         memset(&d->cnt, 0, sizeof d->cnt);

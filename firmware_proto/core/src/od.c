@@ -19,6 +19,8 @@
 #define U8MAX 255
 #define U16MAX 65535
 #define U32MAX 4294967295LL
+#define I16MIN (-32768)
+#define I16MAX 32767
 #define I32MIN (-2147483647LL - 1)
 #define I32MAX 2147483647LL
 
@@ -32,6 +34,8 @@ static const od_entry table[] = {
     E(0x1000, 0, OD_CONST, OD_U32, 0, HOOK_NONE, OD_NOSTORE, 0, U32MAX, 0x00020192, "Device type"),
     E(0x1001, 0, OD_RO, OD_U8, OD_F_TPDO, HOOK_NONE, OFF(error_register), 0, U8MAX, 0, "Error register"),
     E(0x1005, 0, OD_CONST, OD_U32, 0, HOOK_NONE, OD_NOSTORE, 0, U32MAX, 0x80, "COB-ID SYNC"),
+    E(0x1006, 0, OD_RW, OD_U32, 0, HOOK_NONE, OFF(comm_cycle_us), 0, U32MAX, 0, "Communication cycle period"),
+    E(0x1007, 0, OD_RW, OD_U32, 0, HOOK_NONE, OFF(sync_window_us), 0, U32MAX, 0, "Synchronous window length"),
     E(0x1014, 0, OD_CONST, OD_U32, OD_F_NODEID, HOOK_NONE, OD_NOSTORE, 0, U32MAX, 0x80, "COB-ID EMCY"),
     SUB0(0x1016, 1, "Consumer heartbeat time"),
     E(0x1016, 1, OD_RW, OD_U32, 0, HOOK_HB_CONSUMER, OFF(hb_consumer), 0, 0x007FFFFF, 0, "Consumer heartbeat time 1"),
@@ -41,9 +45,13 @@ static const od_entry table[] = {
     E(0x1018, 2, OD_CONST, OD_U32, 0, HOOK_NONE, OD_NOSTORE, 0, U32MAX, 0x53480001, "Product code"),
     E(0x1018, 3, OD_CONST, OD_U32, 0, HOOK_NONE, OD_NOSTORE, 0, U32MAX, 0x00010000, "Revision number"),
     E(0x1018, 4, OD_RO, OD_U32, 0, HOOK_NONE, OFF(serial), 0, U32MAX, 0, "Serial number"),
-    SUB0(0x1400, 2, "RPDO1 communication parameter"),
+    SUB0(0x1029, 1, "Error behaviour"),
+    E(0x1029, 1, OD_RW, OD_U8, 0, HOOK_NONE, OFF(err_behaviour), 0, 2, ERRB_NO_CHANGE, "Communication error"),
+    /* CiA 301 keeps 3 (inhibit time) and 4 (reserved) of an RPDO record unused: absent here. */
+    SUB0(0x1400, 5, "RPDO1 communication parameter"),
     E(0x1400, 1, OD_RW, OD_U32, OD_F_NODEID, HOOK_PDO_COB, OFF(rpdo.cob_id), 0, U32MAX, 0x200, "COB-ID used by RPDO"),
     E(0x1400, 2, OD_RW, OD_U8, 0, HOOK_PDO_TRANS, OFF(rpdo.trans_type), 0, U8MAX, 1, "Transmission type"),
+    E(0x1400, 5, OD_RW, OD_U16, 0, HOOK_PDO_PARAM, OFF(rpdo.event_ms), 0, U16MAX, 0, "Event timer"),
     E(0x1600, 0, OD_RW, OD_U8, OD_F_RECORD, HOOK_PDO_COUNT, OFF(rpdo.count), 0, 8, 2, "RPDO1 mapping parameter"),
     MAPENTRY(0x1600, 1, rpdo.map[0], 0x60400010),
     MAPENTRY(0x1600, 2, rpdo.map[1], 0x607A0020),
@@ -80,6 +88,7 @@ static const od_entry table[] = {
     E(0x2100, 4, OD_RO, OD_U32, OD_F_TPDO, HOOK_NONE, OFF(cnt.sdo_aborts), 0, U32MAX, 0, "SDO aborts sent"),
     E(0x2100, 5, OD_RO, OD_U32, OD_F_TPDO, HOOK_NONE, OFF(cnt.tx_dropped), 0, U32MAX, 0, "Frames not sent"),
     E(0x2101, 0, OD_WO, OD_U8, 0, HOOK_CLEAR_COUNTERS, OFF(clear_counters), 1, 1, 1, "Clear frame counters"),
+    E(0x6007, 0, OD_RW, OD_I16, 0, HOOK_ABORT_OPTION, OFF(abort_option), I16MIN, I16MAX, ABORT_FAULT, "Abort connection option code"),
     E(0x603F, 0, OD_RO, OD_U16, OD_F_TPDO, HOOK_NONE, OFF(error_code), 0, U16MAX, 0, "Error code"),
     E(0x6040, 0, OD_RW, OD_U16, OD_F_RPDO, HOOK_CONTROLWORD, OFF(controlword), 0, U16MAX, 0, "Controlword"),
     E(0x6041, 0, OD_RO, OD_U16, OD_F_TPDO, HOOK_NONE, OFF(statusword), 0, U16MAX, 0, "Statusword"),
@@ -94,6 +103,7 @@ static const od_entry table[] = {
     SUB0(0x607D, 2, "Software position limit"),
     E(0x607D, 1, OD_RW, OD_I32, 0, HOOK_LIMIT_MIN, OFF(limit_min), 0, 10000000, 0, "Min position limit"),
     E(0x607D, 2, OD_RW, OD_I32, 0, HOOK_LIMIT_MAX, OFF(limit_max), 0, 10000000, DRIVE_STROKE_COUNTS, "Max position limit"),
+    E(0x6085, 0, OD_RW, OD_U32, 0, HOOK_NONE, OFF(qs_decel), 1, U32MAX, DRIVE_QS_AT_ONCE, "Quick stop deceleration"),
     SUB0(0x60C2, 2, "Interpolation time period"),
     E(0x60C2, 1, OD_RW, OD_U8, 0, HOOK_NONE, OFF(interp_value), 1, 255, 10, "Interpolation time period value"),
     E(0x60C2, 2, OD_RW, OD_I8, 0, HOOK_NONE, OFF(interp_index), -6, -1, -3, "Interpolation time index"),

@@ -46,6 +46,30 @@ void pdo_reset_runtime(drive *d)
     d->tpdo_event_us = 0;
 }
 
+void pdo_watch_stop(drive *d)
+{
+    d->rpdo_watch = false;
+    d->rpdo_timer_us = 0;
+}
+
+/*
+ * RPDO1 deadline monitoring (0x1400:5, ms; 0 = off). Armed by each RPDO1 taken in
+ * OPERATIONAL, so it starts with the first one; true once when more than the time-out
+ * passes without one, measured in drive ticks (a frame counts at the tick it came in).
+ */
+bool pdo_rpdo_timed_out(drive *d, uint32_t elapsed_us)
+{
+    if (!d->rpdo_watch || d->rpdo.event_ms == 0u || !valid(&d->rpdo)) {
+        return false;
+    }
+    d->rpdo_timer_us = drive_sat_add(d->rpdo_timer_us, elapsed_us);
+    if (d->rpdo_timer_us <= (uint32_t)d->rpdo.event_ms * 1000u) {
+        return false;
+    }
+    pdo_watch_stop(d); /* one error per loss: the next RPDO arms it again */
+    return true;
+}
+
 static void apply(drive *d, const uint8_t *data)
 {
     uint8_t pos = 0;
@@ -94,6 +118,10 @@ void pdo_rx(drive *d, const uint8_t *data, uint8_t dlc)
     if (dlc > need) {
         d->cnt.bad_dlc++; /* CiA 301 lets us use the leading bytes */
     }
+    /* only a usable RPDO feeds the time-out: a short one carries no setpoint */
+    d->rpdo_watch = true;
+    d->rpdo_timer_us = 0;
+    ds402_comm_restored(d, COMM_ERR_RPDO);
     if (d->rpdo.trans_type <= 240u) {
         memcpy(d->rpdo_buf, data, need);
         d->rpdo_pending = true;
