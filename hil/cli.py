@@ -31,6 +31,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "follow": ("follow", "follow a vehicle's motion from MAVLink (washout, jerk-limited)"),
     "feed-sim": ("feedsim", "publish a scripted flight over MAVLink as a vehicle would"),
     "servos": ("servos", "virtual CiA 402 servo drives (the firmware core) on a CAN bus"),
+    "can": ("can", "find CiA 402 drives on a bus (scan) and see what bring-up would do (probe)"),
 }
 
 

@@ -49,7 +49,16 @@ def _coerce(section: str, key: str, hint: Any, value: Any) -> Any:
         if not isinstance(value, Sequence) or isinstance(value, str):
             raise ConfigError(f"{where} = {value!r}: must be a list")
         if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_coerce(section, key, args[0], v) for v in value)
+            if not dataclasses.is_dataclass(args[0]):
+                return tuple(_coerce(section, key, args[0], v) for v in value)
+            # An array of tables ([[can.drive]]): an error names the entry, counted from 1.
+            out = []
+            for i, v in enumerate(value, 1):
+                try:
+                    out.append(_coerce(section, key, args[0], v))
+                except ConfigError as exc:
+                    raise ConfigError(f"[[{section}.{key}]] number {i}: {exc}") from None
+            return tuple(out)
         if len(value) != len(args):
             raise ConfigError(f"{where} = {value!r}: must be a list of {len(args)} values")
         return tuple(_coerce(section, key, a, v) for a, v in zip(args, value, strict=True))
@@ -58,6 +67,10 @@ def _coerce(section: str, key: str, hint: Any, value: Any) -> Any:
         if value is None:
             return None
         return _coerce(section, key, members[0], value)
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint) and hasattr(hint, "SECTION"):
+        if isinstance(value, hint):
+            return value
+        return build_section(hint, value)  # type: ignore[type-var]
     if typing.get_origin(hint) is typing.Literal:
         allowed = typing.get_args(hint)
         if value not in allowed:

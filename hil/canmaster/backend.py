@@ -16,34 +16,48 @@ Options: ``interface``, ``channel``, ``bitrate``, ``can_log`` (FILE: .asc, .blf,
 ``rate_hz``; with the twin, ``gui`` (bool: PyBullet's window, needs a display) and
 ``snapshot_dir`` (``twin_start.png`` at enable, ``twin_end.png`` at disable). The
 bench passes ``beyond_bus_budget``; tests may also pass ``plant`` (a firmware_proto Plant),
-``start_stroke_m`` and ``drive_bus_wrap`` (a callable around the drives' bus).
+``start_stroke_m``, ``drive_bus_wrap`` (a callable around the drives' bus) and
+``peer_in_process`` (external drives that share this process, on the virtual bus).
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import sys
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import can
 import canopen
+import numpy as np
 
 from hil.backends.base import Backend, BackendOptions, Feedback, Setpoint
 from hil.canmaster import bringup, busload, frames, power
 from hil.canmaster import objects as od
-from hil.canmaster.bus import MasterNetwork, TrafficLog, check_log_path, open_bus, resolve_settings
+from hil.canmaster.bus import (
+    MasterNetwork,
+    TrafficLog,
+    bitrate_note,
+    check_log_path,
+    open_bus,
+    resolve_settings,
+)
 from hil.canmaster.cycle import CODE_COMMUNICATION, Cycle, CycleFault
 from hil.canmaster.heartbeat import MasterHeartbeat
 from hil.canmaster.localdrives import LocalDrives, latency_s
+from hil.canmaster.plan import Identity
+from hil.canmaster.units import OWN_UNITS, LegUnits
 from hil.config import Config
 from hil.errors import BackendError, DriveFault, InputError
 from hil.geometry import Platform
+from hil.kinematics import forward_kinematics_result
+from hil.workspace import check_pose
 
 log = logging.getLogger(__name__)
 
-COUNTS_PER_M = 1_000_000  # the drives' position unit: 1 count = 1 um of stroke
 _TRUE = ("1", "true", "yes", "on")
 _SWITCH_INTERVAL_S = 0.0002
 
@@ -52,6 +66,23 @@ def _flag(value: Any) -> bool:
     if isinstance(value, str):
         return value.lower() in _TRUE
     return bool(value)
+
+
+def condense(missing: dict[str, list[int]]) -> list[str]:
+    """Bring-up's warnings, one line per set of nodes: the objects absent, then the rest."""
+    absent: dict[tuple[int, ...], list[str]] = {}
+    other: list[str] = []
+    for what, ns in missing.items():
+        key, _, rest = what.partition(" (")
+        if rest.endswith("not in this drive: optional, skipped") or "not in this drive" in rest:
+            absent.setdefault(tuple(ns), []).append(key)
+        else:
+            other.append(f"node{'s' if len(ns) > 1 else ''} {', '.join(map(str, ns))}: {what}")
+    lines = [f"node{'s' if len(ns) > 1 else ''} {', '.join(map(str, ns))}: optional "
+             f"{', '.join(keys)} not in the drive: skipped (what each is for: summary.json "
+             "warnings_detail)"
+             for ns, keys in absent.items()]
+    return lines + other
 
 
 class CanBackend(Backend):
@@ -75,7 +106,8 @@ class CanBackend(Backend):
         self.twin = _flag(options.get("twin", False))
         if drives == "external" and clock == "sim":
             raise InputError("can: --clock sim steps the drives itself: it needs --drives inprocess")
-        if drives == "external" and self.settings.interface == "virtual":
+        if (drives == "external" and self.settings.interface == "virtual"
+                and not _flag(options.get("peer_in_process", False))):
             raise InputError("can: the virtual interface is in-process only; external drives need "
                              "udp_multicast, socketcan or a real adapter")
         self.gui = _flag(options.get("gui", False))
@@ -86,6 +118,14 @@ class CanBackend(Backend):
             raise InputError("can: --gui and --snapshot show the twin in this process; with "
                              "--drives external it runs in the drives' (stewart-hil servos --twin)")
         self.drives = drives
+        # Each leg's drive in its own units ([[can.drive]]; this project's by default).
+        self._units: dict[int, LegUnits] = {n: self.cfg.units_of(i) for i, n in enumerate(self.cfg.node_ids)}
+        self._homing: dict[int, float] = {d.node_id: d.homing_timeout_s for d in self.cfg.drive
+                                          if d.homing == "cia402"}
+        if drives == "inprocess" and (self._homing or any(u != OWN_UNITS for u in self._units.values())):
+            raise InputError("can: the in-process drives are this project's (1 count = 1 um, "
+                             "absolute): a [[can.drive]] table with other units or homing describes "
+                             "drives of your own; use --drives external")
         self.lockstep = clock == "sim"
         self.clock_name = clock
         log_path = options.get_str("can_log")
@@ -108,6 +148,10 @@ class CanBackend(Backend):
         self._events: list[str] = []
         self._bringup_s: float | None = None
         self._device_types: dict[int, int] = {}
+        self._identities: dict[int, Identity] = {}
+        self._warnings: list[str] = []
+        self._warning_detail: list[str] = []
+        self._homed_s: float | None = None
         self._first_t: float | None = None
         self._last_t: float | None = None
         self._writes = 0
@@ -134,6 +178,8 @@ class CanBackend(Backend):
         move the lead-screw model's servo."""
         if self._state == "closed" and self._rate_hint is None:
             self._rate_hint = 1.0 / period_s  # the run loop asks before connect: its rate
+        if self.cfg.drive_lag_s is not None:
+            return period_s + float(self.cfg.drive_lag_s)  # the user's drives, as measured
         plant = self.plant if self.plant is not None else self.options.get("plant")
         return latency_s(self.config, plant, self.twin, period_s)
 
@@ -167,12 +213,10 @@ class CanBackend(Backend):
                 # A drive samples its position in its own cycle: give the in-process ones one
                 # tick of time since boot-up (real ones have been running), or 0x6064 is stale.
                 self.cycle.wait_for(lambda: False, self.period_s)
-            plan = bringup.DrivePlan.from_config(self.config, self.period_s)
-            nodes = self._nodes()
-            for n in self.ids:
-                self._device_types[n] = bringup.check_identity(nodes[n])
-            for n in self.ids:
-                self._enable_counts[n] = bringup.configure(nodes[n], plan)
+            note = bitrate_note(self.settings)
+            if note:
+                self._warnings.append(note)
+            self._configure_all()
             bringup.start_nodes(self.network, self.cycle,
                                 max(1.0, 3 * self.cfg.heartbeat_period_s + self.cfg.sdo_timeout_s))
             self.cycle.watch_heartbeat_state = True
@@ -182,6 +226,69 @@ class CanBackend(Backend):
             raise
         self._bringup_s = time.monotonic() - t0
         self._state = "connected"
+
+    def _configure_all(self) -> None:
+        """Identity, then each drive's plan; targets at the actual positions, checked."""
+        assert self.network is not None and self.cycle is not None
+        cycle = self.cycle
+        nodes = self._nodes()
+        for n in self.ids:
+            ident = bringup.read_identity(nodes[n], homing=n in self._homing)
+            self._identities[n] = ident
+            self._device_types[n] = ident.device_type
+        missing: dict[str, list[int]] = {}
+        for leg, n in enumerate(self.ids):
+            entry = self.cfg.drive[leg] if self.cfg.drive else None
+            if entry is not None and entry.dcf:
+                bringup.apply_dcf(self.network, nodes[n], entry.dcf, self.cfg.sdo_timeout_s)
+            done = bringup.configure(nodes[n], bringup.leg_plan(self.config, leg, self.period_s),
+                                     self._identities[n], state_timeout_s=self.cfg.state_timeout_s,
+                                     now=cycle.now, pause=self._pause)
+            if not done.guarded and not self.cfg.accept_unguarded_drives:
+                raise BackendError(bringup.unguarded_refusal(done))
+            if not done.guarded:
+                self._warnings.append(f"node {n}: accepted without a way to stop by itself if the "
+                                      "master is lost ([can] accept_unguarded_drives)")
+            for w in done.warnings:
+                # One line per object over all the nodes that lack it, not one per node.
+                missing.setdefault(w.split(": ", 1)[1], []).append(n)
+            actual = done.actual_counts
+            target = actual if n in self._homing else self._fit(n, actual)
+            self._enable_counts[n] = target
+            bringup.sdo_write(nodes[n], od.TARGET_POSITION, 0, target, 4, signed=True)  # target = actual
+        self._warnings += condense(missing)
+        self._warning_detail = [f"node{'s' if len(ns) > 1 else ''} {', '.join(map(str, ns))}: {what}"
+                                for what, ns in missing.items()]
+        if not self._homing:
+            self._check_pose(self._enable_counts)
+
+    def _pause(self, dt_s: float) -> None:
+        assert self.cycle is not None
+        self.cycle.wait_for(lambda: False, dt_s)
+
+    def _fit(self, node: int, counts: int) -> int:
+        """A reported position as the target to hold it at: inside the stroke, else refused."""
+        return bringup.enable_target(self.ids.index(node) + 1, node, counts, self._units[node],
+                                     self.config.actuator.stroke_m)
+
+    def stroke_of(self, node: int, counts: int) -> float:
+        """A drive's count as the stroke (m) of its leg."""
+        return self._units[node].stroke_m(counts)
+
+    def _check_pose(self, counts: dict[int, int]) -> None:
+        """The six legs where the drives say they are must close the platform inside the
+        workspace: a drive table of the wrong polarity or offset shows here, before anything moves."""
+        strokes = np.array([self.stroke_of(n, counts[n]) for n in self.ids])
+        text = ", ".join(f"{1000 * s:.1f}" for s in strokes)
+        res = forward_kinematics_result(self.platform, self.platform.home_leg_m + strokes)
+        if not res.converged:
+            raise BackendError(f"can: the drives report strokes [{text}] mm: no pose closes the platform "
+                               "with these legs: not enabled (check each [[can.drive]]'s polarity and "
+                               "offset_counts)")
+        bad = check_pose(self.platform, res.pose)
+        if bad:
+            raise BackendError(f"can: the drives report strokes [{text}] mm: a pose outside the "
+                               f"workspace ({bad[0].describe()}): not enabled")
 
     def _nodes(self) -> dict[int, canopen.RemoteNode]:
         assert self.network is not None
@@ -207,7 +314,8 @@ class CanBackend(Backend):
                            heartbeat_period_s=self.cfg.heartbeat_period_s,
                            heartbeat_timeout_s=self.cfg.heartbeat_timeout_s,
                            tpdo_timeout_s=tpdo_timeout)
-        self.cycle.target_limits = (0, frames.counts(self.config.actuator.stroke_m))
+        for n in self.ids:
+            self.cycle.target_limits[n] = self._units[n].span(0.0, self.config.actuator.stroke_m)
         if self.drives == "inprocess":
             self.local = LocalDrives(
                 self.config, self.platform, self.settings, self.ids, twin=self.twin, gui=self.gui,
@@ -277,12 +385,14 @@ class CanBackend(Backend):
         pace = self._pacer()
         self._state = "enabling"  # from here a failure leaves some drives enabled: disable walks them down
         try:
-            limits = cycle.target_limits
             power.walk_to_enabled(cycle, self.ids, [self._enable_counts[n] for n in self.ids],
-                                  pace, self._events, limits)
+                                  pace, self._events, self._fit, self.cfg.state_timeout_s,
+                                  unreferenced=set(self._homing))
             cycle.watch_emcy = True
+            if self._homing:
+                self._home_and_switch(cycle, pace)
             held = power.hold_enabled(cycle, self.ids, math.ceil(self.cfg.ramp_in_s / self.period_s),
-                                      pace, limits)
+                                      pace, self._fit)
         except CycleFault as fault:
             self._quick_stop(fault)
             raise BackendError(f"can: during enable: node {fault.node}: fault 0x{fault.code:04X} "
@@ -292,6 +402,48 @@ class CanBackend(Backend):
         self._state = "enabled"
         self._twin_snapshot("start")
         return self._feedback(self._t_s)
+
+    def _home_and_switch(self, cycle: Cycle, pace: power.Pace) -> None:
+        """CiA 402 homing of the drives that need it (the others held where they are), then
+        each back to CSP, its mode read back, held at the position homing left it at: which
+        must be in the stroke, and the six a pose in the workspace."""
+        t0 = cycle.now()
+        held = [cycle.last[n].position_counts if n in self._homing
+                else self._fit(n, cycle.last[n].position_counts) for n in self.ids]
+        power.home(cycle, self.ids, self._homing, held, pace)
+        nodes = self._nodes()
+        with self._sdo_in_cycle():
+            for n in self._homing:
+                bringup.sdo_write(nodes[n], od.MODES_OF_OPERATION, 0, od.MODE_CSP, 1, signed=True)
+        end = cycle.now() + self.cfg.state_timeout_s
+        pending = set(self._homing)
+        while pending:
+            # Cycles go on meanwhile: a drive watching its RPDOs must not time out.
+            targets = [cycle.last[n].position_counts for n in self.ids]
+            cycle.exchange([od.CW_ENABLE_OPERATION] * len(self.ids), targets, check="enable")
+            with self._sdo_in_cycle():
+                pending = {n for n in pending
+                           if bringup.sdo_read(nodes[n], od.MODES_DISPLAY, 0, 1, signed=True) != od.MODE_CSP}
+            if pending and cycle.now() > end:
+                raise BackendError(f"can: node(s) {', '.join(map(str, sorted(pending)))}: not back in CSP "
+                                   f"after homing within {self.cfg.state_timeout_s:g} s (0x6061)")
+            pace()
+        self._check_pose({n: self._fit(n, cycle.last[n].position_counts) for n in self.ids})
+        self._homed_s = cycle.now() - t0
+        self._events.append(f"homed node(s) {', '.join(map(str, self._homing))} in {self._homed_s:.2f} s")
+
+    @contextlib.contextmanager
+    def _sdo_in_cycle(self) -> Iterator[None]:
+        """SDO transfers between cycles: in lockstep the drives must answer each at once."""
+        net = self.network
+        if net is None or not self.lockstep:
+            yield
+            return
+        net.after_send = self._answer_now
+        try:
+            yield
+        finally:
+            net.after_send = None
 
     def _twin_snapshot(self, tag: str) -> None:
         if self.local is not None:
@@ -305,7 +457,7 @@ class CanBackend(Backend):
         if len(setpoint.stroke_m) != len(self.ids) or not all(math.isfinite(v) for v in setpoint.stroke_m):
             raise BackendError(f"can: setpoint needs {len(self.ids)} finite strokes, "
                                f"got {setpoint.stroke_m!r}")
-        wanted = [frames.counts(v, COUNTS_PER_M) for v in setpoint.stroke_m]
+        wanted = [self._units[n].counts(v) for n, v in zip(self.ids, setpoint.stroke_m, strict=True)]
         targets = self._ramp(wanted)
         self._t_s = setpoint.t_s
         if self._first_t is None:
@@ -330,9 +482,9 @@ class CanBackend(Backend):
         if not self._ramping:
             self._sent = dict(zip(self.ids, wanted, strict=True))
             return wanted
-        step = max(1, int(self.config.actuator.max_speed_m_s * self.period_s * COUNTS_PER_M))
         out = []
         for n, w in zip(self.ids, wanted, strict=True):
+            step = self._units[n].distance(self.config.actuator.max_speed_m_s * self.period_s)
             prev = self._sent[n]
             out.append(prev + max(-step, min(step, w - prev)))
         self._sent = dict(zip(self.ids, out, strict=True))
@@ -345,7 +497,7 @@ class CanBackend(Backend):
 
     def _feedback(self, t_s: float) -> Feedback:
         cycle = self._need_cycle()
-        strokes = tuple(cycle.last[n].position_counts / COUNTS_PER_M if n in cycle.last else math.nan
+        strokes = tuple(self.stroke_of(n, cycle.last[n].position_counts) if n in cycle.last else math.nan
                         for n in self.ids)
         extra: dict[str, float] = {"tpdo_wait_max_ms": 1000.0 * cycle.stats.wait_max_s}
         forces: tuple[float | None, ...] | None = None
@@ -423,11 +575,16 @@ class CanBackend(Backend):
             "bus_budget_text": b.line(),
             "bringup_s": self._bringup_s,
             "device_types": {str(n): f"0x{v:08X}" for n, v in self._device_types.items()},
+            "identities": {str(n): i.as_dict() for n, i in self._identities.items()},
+            "units": {str(n): u.describe() for n, u in self._units.items()},
+            "homed_s": self._homed_s,
+            "warnings": list(self._warnings),
+            "warnings_detail": list(self._warning_detail),
             "writes": self._writes,
             "fault": None if self._fault is None else {
                 "node": self._fault.node, "code": f"0x{self._fault.code:04X}",
                 "meaning": self._fault.meaning},
-            "events": list(self._events),
+            "events": list(self._events) + (list(self.cycle.stats.notices) if self.cycle else []),
             "can_log": str(self.log_path) if self.log_path else None,
         }
         if self.cycle is not None:
@@ -436,7 +593,7 @@ class CanBackend(Backend):
         if self.network is not None:
             out.update(frames_sent=self.network.sent, frames_received=self.network.received,
                        own_echoes_dropped=self.network.echoes, malformed_dropped=self.network.malformed,
-                       send_errors=self.network.send_errors)
+                       send_errors=self.network.send_errors, error_frames=self.network.errors.as_dict())
         if self._log is not None:
             out["can_log_frames"] = self._log.frames
         if self.local is not None:

@@ -1,14 +1,22 @@
 """Bring-up of the drives: boot-up, identity, configuration by SDO, start.
 
 Uses canopen's SDO client (one transfer per node at a time: the bring-up is
-sequential), its NMT master and its heartbeat consumer. The 402 state machine
-is walked afterwards by the cycle's own PDOs (see :mod:`hil.canmaster.backend`).
+sequential), its NMT master and its heartbeat consumer. What is written is the
+plan of :mod:`hil.canmaster.plan`, in each drive's own units; each object has a
+policy, so a drive that lacks an optional object is brought up with a warning.
+The 402 state machine is walked afterwards by the cycle's own PDOs (see
+:mod:`hil.canmaster.power`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import struct
-from dataclasses import dataclass
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import canopen
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
@@ -17,70 +25,69 @@ from hil.canmaster import frames
 from hil.canmaster import objects as od
 from hil.canmaster.bus import MasterNetwork
 from hil.canmaster.cycle import Cycle
+from hil.canmaster.plan import Identity, Kind, LegPlan, Policy, Step, configuration_steps, identity_steps
+from hil.canmaster.units import LegUnits
 from hil.config import Config
 from hil.errors import BackendError
 
 _FORMATS = {(1, False): "<B", (2, False): "<H", (4, False): "<I",
             (1, True): "<b", (2, True): "<h", (4, True): "<i"}
 _BOOTUP_RESEND_S = 1.0
+ABSENT = (0x06020000, 0x06090011)  # object / sub-index does not exist
+_MODE_POLL_S = 0.005
+
+Pause = Callable[[float], None]
+Clock = Callable[[], float]
 
 
-@dataclass(frozen=True)
-class DrivePlan:
-    """What every drive is configured to (the same for all six)."""
-
-    master_id: int
-    heartbeat_ms: int
-    consumer_ms: int
-    interpolation: tuple[int, int]  # 0x60C2 value, index
-    limit_min: int
-    limit_max: int
-    following_window: int
-    following_timeout_ms: int
-    pulse_min_us: int
-    pulse_max_us: int
-    lead_um: int
-    stroke_counts: int
-    quick_stop_option: int = 6  # stop on the quick-stop ramp and stay in QUICK STOP ACTIVE
-
-    @classmethod
-    def from_config(cls, config: Config, period_s: float) -> DrivePlan:
-        c, act, pwm = config.can, config.actuator, config.pwm
-        stroke = frames.counts(act.stroke_m)
-        return cls(
-            master_id=c.master_node_id,
-            heartbeat_ms=max(1, round(1000 * c.heartbeat_period_s)),
-            consumer_ms=max(1, round(1000 * c.heartbeat_timeout_s)),
-            interpolation=od.interpolation_period(period_s),
-            limit_min=0,
-            limit_max=stroke,
-            following_window=frames.counts(c.following_error_window_m),
-            following_timeout_ms=max(0, round(1000 * c.following_error_timeout_s)),
-            pulse_min_us=round(pwm.min_pulse_us),
-            pulse_max_us=round(pwm.max_pulse_us),
-            lead_um=frames.counts(act.lead_m),
-            stroke_counts=stroke,
-        )
+def leg_plan(config: Config, leg: int, period_s: float) -> LegPlan:
+    """The inputs of leg ``leg``'s (0-based) plan, from the config."""
+    c, act, pwm = config.can, config.actuator, config.pwm
+    entry = c.drive[leg] if c.drive else None
+    extra = {} if entry is None else {
+        "homing": entry.homing, "homing_method": entry.homing_method,
+        "home_stroke_m": entry.home_stroke_m, "homing_speed_switch_m_s": entry.homing_speed_switch_m_s,
+        "homing_speed_zero_m_s": entry.homing_speed_zero_m_s,
+        "homing_acceleration_m_s2": entry.homing_acceleration_m_s2}
+    return LegPlan(
+        node=c.node_ids[leg], units=c.units_of(leg), period_s=period_s, stroke_m=act.stroke_m,
+        master_id=c.master_node_id,
+        heartbeat_ms=max(1, round(1000 * c.heartbeat_period_s)),
+        consumer_ms=max(1, round(1000 * c.heartbeat_timeout_s)),
+        following_window_m=c.following_error_window_m,
+        following_timeout_ms=max(0, round(1000 * c.following_error_timeout_s)),
+        rpdo_timeout_ms=round(1000 * c.rpdo_timeout_periods * period_s),
+        quick_stop_deceleration_m_s2=c.quick_stop_deceleration_m_s2,
+        pulse_min_us=round(pwm.min_pulse_us), pulse_max_us=round(pwm.max_pulse_us),
+        lead_m=act.lead_m, **extra)
 
 
-def sdo_write(node: canopen.RemoteNode, index: int, sub: int, value: int, size: int,
-              signed: bool = False) -> None:
-    data = struct.pack(_FORMATS[(size, signed)], value)
+# -- raw SDO ------------------------------------------------------------------------------
+class SdoRefused(Exception):
+    def __init__(self, code: int) -> None:
+        super().__init__(od.sdo_abort_meaning(code))
+        self.code = code
+
+    @property
+    def absent(self) -> bool:
+        return self.code in ABSENT
+
+
+def _download(node: canopen.RemoteNode, index: int, sub: int, value: int, size: int,
+              signed: bool) -> None:
     try:
-        node.sdo.download(index, sub, data)
+        node.sdo.download(index, sub, struct.pack(_FORMATS[(size, signed)], value))
     except SdoAbortedError as exc:
-        raise BackendError(f"can: node {node.id}: SDO write 0x{index:04X}:{sub} = {value} refused: "
-                           f"{od.sdo_abort_meaning(exc.code)}") from None
+        raise SdoRefused(int(exc.code)) from None
     except SdoCommunicationError as exc:
         raise BackendError(f"can: node {node.id}: SDO write 0x{index:04X}:{sub}: {exc}") from None
 
 
-def sdo_read(node: canopen.RemoteNode, index: int, sub: int, size: int, signed: bool = False) -> int:
+def _upload(node: canopen.RemoteNode, index: int, sub: int, size: int, signed: bool) -> int:
     try:
         data = node.sdo.upload(index, sub)
     except SdoAbortedError as exc:
-        raise BackendError(f"can: node {node.id}: SDO read 0x{index:04X}:{sub} refused: "
-                           f"{od.sdo_abort_meaning(exc.code)}") from None
+        raise SdoRefused(int(exc.code)) from None
     except SdoCommunicationError as exc:
         raise BackendError(f"can: node {node.id}: SDO read 0x{index:04X}:{sub}: {exc}") from None
     if len(data) < size:
@@ -90,11 +97,41 @@ def sdo_read(node: canopen.RemoteNode, index: int, sub: int, size: int, signed: 
     return value
 
 
+def sdo_write(node: canopen.RemoteNode, index: int, sub: int, value: int, size: int,
+              signed: bool = False) -> None:
+    try:
+        _download(node, index, sub, value, size, signed)
+    except SdoRefused as exc:
+        raise BackendError(f"can: node {node.id}: SDO write 0x{index:04X}:{sub} = {value} refused: "
+                           f"{exc}") from None
+
+
+def sdo_read(node: canopen.RemoteNode, index: int, sub: int, size: int, signed: bool = False) -> int:
+    try:
+        return _upload(node, index, sub, size, signed)
+    except SdoRefused as exc:
+        raise BackendError(f"can: node {node.id}: SDO read 0x{index:04X}:{sub} refused: {exc}") from None
+
+
+def try_read(node: canopen.RemoteNode, index: int, sub: int, size: int,
+             signed: bool = False) -> int | None:
+    """A value, or None where the drive has no such object."""
+    try:
+        return _upload(node, index, sub, size, signed)
+    except SdoRefused as exc:
+        if exc.absent:
+            return None
+        raise BackendError(f"can: node {node.id}: SDO read 0x{index:04X}:{sub} refused: {exc}") from None
+
+
+# -- boot-up -------------------------------------------------------------------------------
 def wait_for_bootup(network: MasterNetwork, cycle: Cycle, timeout_s: float) -> None:
     """Reset communication of every node and wait for each one's boot-up message.
 
     A drive that powers up later than the master boots up by itself; the reset is
-    repeated every second for nodes not heard yet, so either order works.
+    repeated every second for nodes not heard yet, so either order works. A timeout
+    says which other nodes did boot up (a drive at another id than the config says)
+    and what the adapter reported (no ACK, bus-off).
     """
     for n in cycle.ids:
         cycle.bootups[n] = 0
@@ -107,96 +144,271 @@ def wait_for_bootup(network: MasterNetwork, cycle: Cycle, timeout_s: float) -> N
         if left <= 0:
             raise BackendError(f"can: no boot-up from node(s) {', '.join(map(str, pending))} within "
                                f"{timeout_s:g} s after NMT reset communication on "
-                               f"{network.bus.channel_info if network.bus else '?'}")
+                               f"{network.bus.channel_info if network.bus else '?'}"
+                               + _bootup_hints(network, cycle))
         for n in pending:
             network.send_frame(frames.nmt(od.NMT_RESET_COMMUNICATION, n))
         cycle.wait_for(lambda: all(cycle.bootups[n] > 0 for n in cycle.ids), min(left, _BOOTUP_RESEND_S))
 
 
-def check_identity(node: canopen.RemoteNode) -> int:
-    device = sdo_read(node, od.DEVICE_TYPE, 0, 4)
+_SDO_UPLOAD_DEVICE_TYPE = bytes([0x40, 0x00, 0x10, 0x00, 0, 0, 0, 0])
+
+
+def sdo_sweep(network: MasterNetwork, ids: list[int], wait_s: float) -> set[int]:
+    """The node ids among ``ids`` that answer an SDO read of 0x1000 within ``wait_s``: a read
+    every CiA 301 node answers in PRE-OPERATIONAL and OPERATIONAL, and that changes nothing."""
+    heard: set[int] = set()
+    lock = threading.Lock()
+
+    def on_answer(can_id: int, data: bytearray, _t: float) -> None:
+        if len(data) == 8 and bytes(data[1:4]) == b"\x00\x10\x00":
+            with lock:
+                heard.add(can_id - od.COB_SDO_TX)
+
+    for n in ids:
+        network.subscribe(od.COB_SDO_TX + n, on_answer)
+    try:
+        for n in ids:
+            network.send_message(od.COB_SDO_RX + n, _SDO_UPLOAD_DEVICE_TYPE)
+            time.sleep(0.0005)  # 127 frames at once would overrun small adapters' queues
+        time.sleep(wait_s)
+    finally:
+        for n in ids:
+            network.unsubscribe(od.COB_SDO_TX + n, on_answer)
+    with lock:
+        return set(heard)
+
+
+def _bootup_hints(network: MasterNetwork, cycle: Cycle) -> str:
+    hints = []
+    others = set(cycle.strangers)
+    if not others and not cycle.lockstep:
+        # Drives that booted before the master listened, at other ids: they answer an SDO read.
+        others = sdo_sweep(network, [n for n in range(1, 128) if n not in cycle.ids
+                                     and n != cycle.master_id], 0.3)
+    if others:
+        hints.append(f"heard node(s) {', '.join(map(str, sorted(others)))}, not in [can] node_ids "
+                     "(set node_ids, or the drives' ids: stewart-hil can scan)")
+    if network.errors.total:
+        hints.append(f"the adapter reported {network.errors.describe()}")
+        if network.errors.no_ack:
+            hints.append("no ACK: nothing else on the bus acknowledges (drives off, a wrong "
+                         "bitrate, no termination)")
+    if network.send_errors:
+        hints.append(f"{network.send_errors} frame(s) could not be sent (bus-off or no ACK?)")
+    return "".join(f"; {h}" for h in hints)
+
+
+# -- identity ------------------------------------------------------------------------------
+def read_identity(node: canopen.RemoteNode, homing: bool) -> Identity:
+    """0x1000, 0x1018 and 0x6502; refuses what is no CiA 402 drive with what the master needs."""
+    steps = identity_steps(homing)
+    got: dict[tuple[int, int], int | None] = {}
+    for s in steps:
+        if s.policy is Policy.REQUIRED:
+            got[(s.index, s.sub)] = sdo_read(node, s.index, s.sub, s.size)
+        else:
+            got[(s.index, s.sub)] = try_read(node, s.index, s.sub, s.size)
+    device = got[(od.DEVICE_TYPE, 0)] or 0
     if device & 0xFFFF != od.PROFILE_402:
         raise BackendError(f"can: node {node.id}: device type 0x{device:08X} is not a CiA 402 drive "
                            f"(low word 0x{device & 0xFFFF:04X}, want 0x{od.PROFILE_402:04X})")
-    modes = sdo_read(node, od.SUPPORTED_MODES, 0, 4)
+    modes = got[(od.SUPPORTED_MODES, 0)] or 0
     if not modes & od.SUPPORTED_CSP:
         raise BackendError(f"can: node {node.id}: 0x6502 = 0x{modes:08X}: cyclic synchronous "
                            "position (bit 7) not supported")
-    return device
+    if homing and not modes & od.SUPPORTED_HOMING:
+        raise BackendError(f"can: node {node.id}: 0x6502 = 0x{modes:08X}: homing mode (bit 5) not "
+                           'supported, but its [[can.drive]] says homing = "cia402"')
+    return Identity(device, got[(od.IDENTITY, 1)] or 0, got[(od.IDENTITY, 2)], got[(od.IDENTITY, 3)],
+                    got[(od.IDENTITY, 4)])
 
 
-def _map_pdo(node: canopen.RemoteNode, comm: int, mapping: int, cob: int,
-             entries: tuple[int, ...]) -> None:
-    # CiA 301: invalidate, clear the count, write the entries, set the count, validate.
-    sdo_write(node, comm, 1, od.PDO_INVALID | cob, 4)
-    sdo_write(node, mapping, 0, 0, 1)
-    for i, entry in enumerate(entries, 1):
-        sdo_write(node, mapping, i, entry, 4)
-    sdo_write(node, mapping, 0, len(entries), 1)
-    sdo_write(node, comm, 2, od.TRANSMISSION_SYNC, 1)
-    sdo_write(node, comm, 1, cob, 4)
+# -- configuration -------------------------------------------------------------------------
+@dataclass
+class Configured:
+    """What a drive's configuration came to."""
+
+    node: int
+    identity: Identity
+    done: dict[str, int] = field(default_factory=dict)  # "0xIIII:S" -> value written (or read)
+    absent: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    actual_counts: int = 0
+
+    def has(self, index: int, sub: int) -> bool:
+        return f"0x{index:04X}:{sub}" in self.done
+
+    @property
+    def guarded(self) -> list[str]:
+        """The ways this drive stops by itself when the master is lost."""
+        ways = []
+        if self.done.get(f"0x{od.HB_CONSUMER:04X}:1"):
+            ways.append("heartbeat consumer 0x1016")
+        if f"0x{od.ABORT_CONNECTION:04X}:0" in self.done:
+            ways.append("abort connection option 0x6007")
+        if self.done.get(f"0x{od.RPDO1_COMM:04X}:5"):
+            ways.append("RPDO time-out 0x1400:5")
+        return ways
 
 
-def _write_if_present(node: canopen.RemoteNode, index: int, sub: int, value: int, size: int) -> bool:
-    """This project's manufacturer objects; a drive of another make may lack them."""
+def apply_dcf(network: MasterNetwork, node: canopen.RemoteNode, path: str, timeout_s: float) -> None:
+    """A DCF's values written to the drive by canopen's ``load_configuration`` (PDOs first,
+    then every writable object with a value), before the master's own plan."""
+    p = Path(path)
+    if not p.is_file():
+        raise BackendError(f"can: node {node.id}: dcf {path}: no such file")
+    n = int(node.id or 0)
     try:
-        node.sdo.download(index, sub, struct.pack(_FORMATS[(size, False)], value))
+        dcf_node = canopen.RemoteNode(n, str(p))
+    except Exception as exc:  # canopen's importer raises whatever its parser does
+        raise BackendError(f"can: node {n}: dcf {path}: cannot read it: {exc}") from None
+    dcf_node.sdo.RESPONSE_TIMEOUT = timeout_s
+    # Beside the master's node for this id, not in its place: it is dropped again after.
+    dcf_node.associate_network(network)
+    try:
+        dcf_node.load_configuration()
     except SdoAbortedError as exc:
-        if exc.code in (0x06020000, 0x06090011):
-            return False
-        raise BackendError(f"can: node {node.id}: SDO write 0x{index:04X}:{sub} = {value} refused: "
-                           f"{od.sdo_abort_meaning(exc.code)}") from None
-    except SdoCommunicationError as exc:
-        raise BackendError(f"can: node {node.id}: SDO write 0x{index:04X}:{sub}: {exc}") from None
-    return True
+        raise BackendError(f"can: node {n}: dcf {path}: a write was refused: "
+                           f"{od.sdo_abort_meaning(int(exc.code))}") from None
+    except (SdoCommunicationError, KeyError, ValueError) as exc:
+        raise BackendError(f"can: node {n}: dcf {path}: {exc}") from None
+    finally:
+        dcf_node.remove_network()
+
+
+def _refuse(n: int, step: Step, how: str) -> BackendError:
+    return BackendError(f"can: node {n}: {step.key} ({step.what}) {how}: bring-up needs it")
+
+
+def _note(out: Configured, step: Step, how: str) -> None:
+    out.warnings.append(f"node {out.node}: {step.key} ({step.what}) {how}: optional, skipped")
+
+
+def _do_write(node: canopen.RemoteNode, step: Step, out: Configured) -> None:
+    assert step.value is not None
+    try:
+        _download(node, step.index, step.sub, step.value, step.size, step.signed)
+    except SdoRefused as exc:
+        if step.policy is Policy.REQUIRED:
+            raise _refuse(out.node, step, f"= {step.value} refused: {exc}") from None
+        if exc.absent:
+            out.absent.append(step.key)
+            _note(out, step, "not in this drive")
+        else:
+            _note(out, step, f"= {step.value} refused: {exc}")
+        return
+    if step.readback:
+        shown = try_read(node, step.index, step.sub, step.size, step.signed)
+        if shown is not None and shown != step.value:
+            msg = f"written {step.value}, reads back {shown}"
+            if step.policy is Policy.REQUIRED:
+                raise _refuse(out.node, step, msg)
+            _note(out, step, msg)
+            return
+    out.done[step.key] = step.value
+
+
+def _do_invalidate(node: canopen.RemoteNode, step: Step, out: Configured) -> None:
+    """A PDO made not valid, keeping its COB-ID: CiA 301 forbids changing the id of a valid PDO."""
+    try:
+        cob = _upload(node, step.index, 1, 4, False)
+        if not cob & od.PDO_INVALID:
+            _download(node, step.index, 1, cob | od.PDO_INVALID, 4, False)
+    except SdoRefused as exc:
+        if step.policy is Policy.REQUIRED:
+            raise _refuse(out.node, step, f"refused: {exc}") from None
+        if exc.absent:
+            out.absent.append(step.key)  # no such PDO: nothing to switch off
+        else:
+            _note(out, step, f"refused: {exc}")
+        return
+    out.done[step.key] = cob | od.PDO_INVALID
+
+
+def _do_interpolation(node: canopen.RemoteNode, step: Step, out: Configured) -> None:
+    """0x60C2 value, then index; an index the drive keeps read-only is fine if it is ours."""
+    assert step.value is not None and step.index_value is not None
+    value, index = step.value, step.index_value
+    try:
+        _download(node, od.INTERPOLATION_PERIOD, 1, value, 1, False)
+    except SdoRefused as exc:
+        if exc.absent:
+            out.absent.append(step.key)
+            _note(out, step, "not in this drive (it takes the period from the SYNCs)")
+        else:
+            _note(out, step, f"value {value} refused: {exc}")
+        return
+    with contextlib.suppress(SdoRefused):  # some keep the index read-only (at -3): the read-back decides
+        _download(node, od.INTERPOLATION_PERIOD, 2, index, 1, True)
+    shown = (try_read(node, od.INTERPOLATION_PERIOD, 1, 1),
+             try_read(node, od.INTERPOLATION_PERIOD, 2, 1, True))
+    if shown != (value, index):
+        raise BackendError(
+            f"can: node {out.node}: 0x60C2 reads {shown[0]} x 10^{shown[1]} s, not the tick's "
+            f"{value} x 10^{index} s: this drive would interpolate at another period"
+            + ("; it takes whole milliseconds only (index -3): choose a rate whose period is a "
+               "whole number of ms" if shown[1] == -3 and index != -3 else ""))
+    out.done[step.key] = value
+    out.done[f"0x{od.INTERPOLATION_PERIOD:04X}:2"] = index
+
+
+def wait_for_mode(node: canopen.RemoteNode, mode: int, timeout_s: float, now: Clock,
+                  pause: Pause) -> None:
+    """0x6061 read back until it shows ``mode`` (a drive may take a while to switch)."""
+    end = now() + timeout_s
+    while True:
+        shown = sdo_read(node, od.MODES_DISPLAY, 0, 1, signed=True)
+        if shown == mode:
+            return
+        if now() >= end:
+            raise BackendError(f"can: node {node.id}: mode switch to {mode} failed: 0x6061 reads "
+                               f"{shown} after {timeout_s:g} s ([can] state_timeout_s)")
+        pause(_MODE_POLL_S)
+
+
+def configure(node: canopen.RemoteNode, plan: LegPlan, identity: Identity, *, state_timeout_s: float,
+              now: Clock, pause: Pause) -> Configured:
+    """Configure one drive in PRE-OPERATIONAL by its plan; the actual position is read last."""
+    out = Configured(plan.node, identity)
+    for step in configuration_steps(plan, identity):
+        if step.kind is Kind.WRITE:
+            _do_write(node, step, out)
+        elif step.kind is Kind.INVALIDATE:
+            _do_invalidate(node, step, out)
+        elif step.kind is Kind.INTERPOLATION:
+            _do_interpolation(node, step, out)
+        if step.index == od.MODES_OF_OPERATION and step.kind is Kind.WRITE:
+            wait_for_mode(node, plan.mode, state_timeout_s, now, pause)
+    out.actual_counts = sdo_read(node, od.POSITION_ACTUAL, 0, 4, signed=True)
+    return out
+
+
+def unguarded_refusal(out: Configured) -> str:
+    return (f"can: node {out.node}: no way to stop by itself if the master is lost (no heartbeat "
+            "consumer 0x1016, no abort connection option 0x6007, no RPDO time-out 0x1400:5): "
+            "refused; [can] accept_unguarded_drives = true takes it anyway, and then only the "
+            "master's quick stop stops it")
 
 
 # A drive at home may read a few counts past its end (sensor noise, a stop's give): its
-# target is then the nearest end, inside the drive's own target = actual window (50 um).
-# Farther out is no position a leg can be at, whoever says so (a stray TPDO or SDO
-# answer is as good as any on the bus): the drive is refused, never sent there.
-AT_END_TOLERANCE_COUNTS = 20
+# target is then the nearest end, inside the drive's own target = actual window. Farther
+# out is no position a leg can be at, whoever says so (a stray TPDO or SDO answer is as
+# good as any on the bus): the drive is refused, never sent there.
+AT_END_TOLERANCE_M = 20e-6
 
 
-def enable_target(node: int, actual: int, limit_min: int, limit_max: int) -> int:
+def enable_target(leg: int, node: int, actual: int, units: LegUnits, stroke_m: float) -> int:
     """The target to enable a drive at, from the position it reports: within the stroke."""
-    if not limit_min - AT_END_TOLERANCE_COUNTS <= actual <= limit_max + AT_END_TOLERANCE_COUNTS:
+    lo, hi = units.span(0.0, stroke_m)
+    tol = units.distance(AT_END_TOLERANCE_M)
+    if not lo - tol <= actual <= hi + tol:
         raise BackendError(
-            f"can: node {node} reports position {actual / 1000:.3f} mm, outside the stroke "
-            f"[{limit_min / 1000:g}, {limit_max / 1000:g}] mm: not enabled (a wrong drive, a "
-            f"wrong sensor, or a stray frame on the bus)")
-    return min(max(actual, limit_min), limit_max)
-
-
-def configure(node: canopen.RemoteNode, plan: DrivePlan) -> int:
-    """Configure one drive in PRE-OPERATIONAL; returns its target to enable at (counts)."""
-    n = int(node.id or 0)
-    sdo_write(node, od.HB_PRODUCER, 0, plan.heartbeat_ms, 2)
-    _map_pdo(node, od.RPDO1_COMM, od.RPDO1_MAP, od.COB_RPDO1 + n, od.RPDO1_ENTRIES)
-    _map_pdo(node, od.TPDO1_COMM, od.TPDO1_MAP, od.COB_TPDO1 + n, od.TPDO1_ENTRIES)
-    sdo_write(node, od.TPDO1_COMM, 3, 0, 2)  # no inhibit time
-    sdo_write(node, od.TPDO1_COMM, 5, 0, 2)  # no event timer: only SYNC triggers it
-    value, index = plan.interpolation
-    sdo_write(node, od.INTERPOLATION_PERIOD, 1, value, 1)
-    sdo_write(node, od.INTERPOLATION_PERIOD, 2, index, 1, signed=True)
-    sdo_write(node, od.SOFTWARE_LIMIT, 1, plan.limit_min, 4, signed=True)
-    sdo_write(node, od.SOFTWARE_LIMIT, 2, plan.limit_max, 4, signed=True)
-    if _write_if_present(node, od.STROKE_COUNTS, 0, plan.stroke_counts, 4):
-        _write_if_present(node, od.LEAD_UM, 0, plan.lead_um, 4)
-        _write_if_present(node, od.PWM_RETRACTED_US, 0, plan.pulse_min_us, 2)
-        _write_if_present(node, od.PWM_EXTENDED_US, 0, plan.pulse_max_us, 2)
-    sdo_write(node, od.FOLLOWING_ERROR_WINDOW, 0, plan.following_window, 4)
-    sdo_write(node, od.FOLLOWING_ERROR_TIMEOUT, 0, plan.following_timeout_ms, 2)
-    sdo_write(node, od.QUICK_STOP_OPTION, 0, plan.quick_stop_option, 2, signed=True)
-    sdo_write(node, od.MODES_OF_OPERATION, 0, od.MODE_CSP, 1, signed=True)
-    shown = sdo_read(node, od.MODES_DISPLAY, 0, 1, signed=True)
-    if shown != od.MODE_CSP:
-        raise BackendError(f"can: node {n}: mode switch to CSP failed: 0x6061 reads {shown}, not 8")
-    sdo_write(node, od.HB_CONSUMER, 1, (plan.master_id << 16) | plan.consumer_ms, 4)
-    actual = sdo_read(node, od.POSITION_ACTUAL, 0, 4, signed=True)
-    target = enable_target(n, actual, plan.limit_min, plan.limit_max)
-    sdo_write(node, od.TARGET_POSITION, 0, target, 4, signed=True)  # target = actual before enabling
-    return target
+            f"can: leg {leg} (node {node}) reports position {actual} counts = "
+            f"{1000 * units.stroke_m(actual):.3f} mm of stroke, outside [0, {1000 * stroke_m:g}] mm "
+            f"in its frame ({units.describe()}): not enabled (a wrong drive table, an encoder not "
+            "referenced, or a stray frame on the bus)")
+    return min(max(actual, lo), hi)
 
 
 def start_nodes(network: MasterNetwork, cycle: Cycle, timeout_s: float) -> None:
@@ -214,6 +426,12 @@ def start_nodes(network: MasterNetwork, cycle: Cycle, timeout_s: float) -> None:
 
 
 def release_consumers(nodes: dict[int, canopen.RemoteNode]) -> None:
-    """Heartbeat consumers off before the master goes quiet on purpose."""
+    """Heartbeat consumers off before the master goes quiet on purpose (where the drive has
+    one). The RPDO time-out stays: NMT stop, next, ends PDO handling and its watch with it
+    (and a strict drive may refuse PDO parameters while the PDO is valid)."""
     for node in nodes.values():
-        sdo_write(node, od.HB_CONSUMER, 1, 0, 4)
+        try:
+            _download(node, od.HB_CONSUMER, 1, 0, 4, False)
+        except SdoRefused as exc:
+            if not exc.absent:
+                raise BackendError(f"can: node {node.id}: SDO write 0x1016:1 = 0 refused: {exc}") from None

@@ -121,9 +121,95 @@ def resolve_settings(cfg: CanConfig, options: Mapping[str, Any],
         raise InputError(f"CAN bitrate {raw_bitrate!r} is not a whole number of bit/s") from None
     check_bitrate(bitrate)
     extra = {k: v for k, v in pc.items() if k not in ("interface", "channel", "bitrate")}
-    if sources["interface"] != "python-can":
+    if pc.get("interface") != interface:
         extra = {}  # keys such as a PCAN device id belong to the interface they were set for
+    for key, value in (options.get("can_opts") or {}).items():  # --can-opt KEY=VALUE wins
+        if key in ("interface", "channel", "bitrate"):
+            raise InputError(f"--can-opt {key}=...: use --{key} for that")
+        extra[key] = can.util.cast_from_string(value) if isinstance(value, str) else value
+        sources[key] = "option"
     return BusSettings(interface, channel, bitrate, extra, sources)
+
+
+def parse_can_opts(items: list[str] | None) -> dict[str, str]:
+    """``--can-opt KEY=VALUE`` (repeatable): options passed to ``can.Bus`` as they are."""
+    out: dict[str, str] = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip() or not key.strip().isidentifier():
+            raise InputError(f"--can-opt {item!r}: must be KEY=VALUE (a python-can bus option, e.g. "
+                             "receive_own_messages=false, fd=true, can_filters is not supported)")
+        out[key.strip()] = value.strip()
+    return out
+
+
+# SocketCAN's error classes (linux/can/error.h: bits of an error frame's id); python-can's
+# socketcan hands them over as the arbitration id, other interfaces as they can.
+_ERROR_CLASSES = (
+    (0x001, "tx_timeout"), (0x002, "lost_arbitration"), (0x004, "controller"),
+    (0x008, "protocol"), (0x010, "transceiver"), (0x020, "no_ack"), (0x040, "bus_off"),
+    (0x080, "bus_error"), (0x100, "restarted"),
+)
+
+
+@dataclass
+class ErrorFrames:
+    """Error frames the adapter reported, counted by class."""
+
+    total: int = 0
+    classes: dict[str, int] = field(default_factory=dict)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    def add(self, msg: can.Message) -> None:
+        bits = int(msg.arbitration_id)
+        names = [name for bit, name in _ERROR_CLASSES if bits & bit] or ["other"]
+        with self._lock:
+            self.total += 1
+            for name in names:
+                self.classes[name] = self.classes.get(name, 0) + 1
+
+    @property
+    def no_ack(self) -> bool:
+        return bool(self.classes.get("no_ack"))
+
+    def describe(self) -> str:
+        parts = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in sorted(self.classes.items()))
+        return f"{self.total} error frame(s): {parts}"
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"total": self.total, "classes": dict(sorted(self.classes.items()))}
+
+
+def kernel_bitrate(channel: str | None) -> int | None:
+    """A socketcan interface's bit rate as the kernel has it (``ip -details``), if it says."""
+    if not channel:
+        return None
+    path = Path("/sys/class/net") / channel
+    if not path.exists():
+        return None
+    import json
+    import subprocess
+
+    try:
+        r = subprocess.run(["ip", "-details", "-json", "link", "show", channel], capture_output=True,
+                           text=True, timeout=5)
+        info = json.loads(r.stdout or "[]")
+        rate = info[0]["linkinfo"]["info_data"]["bittiming"]["bitrate"]
+    except (OSError, ValueError, KeyError, IndexError, TypeError, subprocess.SubprocessError):
+        return None
+    return int(rate)
+
+
+def bitrate_note(settings: BusSettings) -> str | None:
+    """python-can's socketcan takes no bit rate (the kernel sets it): say so where one was asked."""
+    if settings.interface != "socketcan" or settings.sources.get("bitrate") == "[can]":
+        return None
+    have = kernel_bitrate(settings.channel)
+    if have == settings.bitrate:
+        return None
+    kernel = f"the kernel's is {have} bit/s" if have else "the kernel's applies (vcan has none)"
+    return (f"socketcan: bitrate {settings.bitrate} bit/s is not applied by python-can; {kernel}; "
+            f"set it with: ip link set {settings.channel} type can bitrate {settings.bitrate}")
 
 
 class _HalfBuiltBus(logging.Filter):
@@ -246,6 +332,8 @@ class _Inbound(can.Listener):
         self.network.received += 1
         if self.network.log is not None:
             self.network.log(msg)
+        if msg.is_error_frame:
+            self.network.errors.add(msg)
         if self.network.well_formed(msg):
             self.downstream.on_message_received(msg)
 
@@ -264,6 +352,7 @@ class MasterNetwork(canopen.Network):
         self.echoes = 0
         self.send_errors = 0
         self.receive_error: Exception | None = None
+        self.errors = ErrorFrames()
         # Frames sent in the last _ECHO_WINDOW_S: their order (for expiry) and a count per
         # content (for an O(1) look-up on every received frame).
         self._own_order: deque[tuple[float, tuple[int, bytes, bool]]] = deque()

@@ -63,6 +63,10 @@ class CycleStats:
     tpdo_late: int = 0
     wait_ran_out: int = 0
     faults: list[str] = field(default_factory=list)
+    # EMCYs that reported a warning, not a fault, per node, and ticks with statusword bit 7.
+    emcy_warnings: dict[int, int] = field(default_factory=dict)
+    warning_ticks: dict[int, int] = field(default_factory=dict)
+    notices: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
         mean = self.wait_sum_s / self.cycles if self.cycles else 0.0
@@ -73,6 +77,8 @@ class CycleStats:
             "tpdo_wait_ran_out_on_time": self.wait_ran_out, "malformed_frames": self.malformed,
             "emcys": self.emcys, "master_heartbeats_sent": self.heartbeats_sent,
             "tpdo_wait_max_ms": 1000.0 * self.wait_max_s, "tpdo_wait_mean_ms": 1000.0 * mean,
+            "emcy_warnings": {str(n): c for n, c in sorted(self.emcy_warnings.items())},
+            "statusword_warning_ticks": {str(n): c for n, c in sorted(self.warning_ticks.items())},
         }
 
 
@@ -105,6 +111,8 @@ class Cycle:
         self.hb_state: dict[int, int] = {}
         self.hb_seen: dict[int, float] = {}
         self.bootups: dict[int, int] = dict.fromkeys(self.ids, 0)
+        # Boot-ups and heartbeats from nodes not in the config: a hint when one is missing.
+        self.strangers: set[int] = set()
         self.watch_heartbeat_state = False  # on once the nodes are OPERATIONAL
         # Off until the drives are enabled: an EMCY from before (a drive that was in fault
         # when we came) is history the enable's fault reset deals with.
@@ -114,7 +122,11 @@ class Cycle:
         self.last_targets: dict[int, int] = {}
         # The stroke in counts, set by the backend: a target made from a measured position
         # (to hold a drive where it is) is kept inside it, since a TPDO may claim anything.
-        self.target_limits: tuple[int, int] = (-(2**31), 2**31 - 1)
+        self.target_limits: dict[int, tuple[int, int]] = dict.fromkeys(self.ids, (-(2**31), 2**31 - 1))
+        self._warning_on: dict[int, bool] = dict.fromkeys(self.ids, False)
+        for other in range(1, 128):
+            if other not in nodes and other != master_id:
+                network.subscribe(od.COB_HEARTBEAT + other, self._on_stranger)
         for n, node in nodes.items():
             network.expect_length(od.COB_TPDO1 + n, od.PDO_BYTES)
             network.expect_length(od.COB_EMCY + n, 8)
@@ -146,6 +158,9 @@ class Cycle:
             if len(self._got) == len(self.ids):
                 self._cond.notify_all()
 
+    def _on_stranger(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        self.strangers.add(can_id - od.COB_HEARTBEAT)
+
     def _emcy_callback(self, node: int) -> Callable[[Any], None]:
         def on_emcy(entry: Any) -> None:
             code = int(entry.code)
@@ -155,6 +170,16 @@ class Cycle:
                 if code & 0xFF00 == 0:
                     return  # error reset / no error
                 self.last_emcy[node] = emcy
+                if not od.emcy_is_fault(code, emcy.error_register):
+                    # A warning (CAN error passive, say): counted and shown, the run goes on;
+                    # if the drive did stop, its statusword says FAULT at the next TPDO.
+                    st = self.stats
+                    st.emcy_warnings[node] = st.emcy_warnings.get(node, 0) + 1
+                    if st.emcy_warnings[node] <= 3:
+                        st.notices.append(f"node {node}: EMCY warning 0x{code:04X} "
+                                          f"{od.error_meaning(code, emcy.manufacturer)} (error register "
+                                          f"0x{emcy.error_register:02X}): counted, not a fault")
+                    return
                 if not self.watch_emcy:
                     return
                 self._set_fault(CycleFault(node, code, "EMCY: " + od.error_meaning(code, emcy.manufacturer)))
@@ -335,6 +360,15 @@ class Cycle:
 
     def _check_status(self, n: int, sw: int, check: str) -> None:
         state = od.decode_statusword(sw)
+        warning = bool(sw & od.SW_WARNING)
+        if warning:
+            self.stats.warning_ticks[n] = self.stats.warning_ticks.get(n, 0) + 1
+            if not self._warning_on[n]:
+                emcy = self.last_emcy.get(n)
+                why = "" if emcy is None else f" (last EMCY 0x{emcy.code:04X} {od.error_meaning(emcy.code)})"
+                self.stats.notices.append(f"node {n}: statusword warning bit 7 set at SYNC "
+                                          f"{self.stats.syncs}{why}")
+        self._warning_on[n] = warning
         if check != "run":
             return
         if state in (od.State402.FAULT, od.State402.FAULT_REACTION_ACTIVE):
@@ -357,9 +391,12 @@ class Cycle:
 
     def hold_targets(self) -> list[int]:
         """Every drive's last measured position as its target, inside ``target_limits``."""
-        lo, hi = self.target_limits
-        return [min(max(self.last[n].position_counts if n in self.last
-                        else self.last_targets.get(n, 0), lo), hi) for n in self.ids]
+        out = []
+        for n in self.ids:
+            lo, hi = self.target_limits[n]
+            pos = self.last[n].position_counts if n in self.last else self.last_targets.get(n, lo)
+            out.append(min(max(pos, lo), hi))
+        return out
 
     def quick_stop(self) -> None:
         """Quick stop to every drive (RPDO, then the SYNC that applies it); no wait for answers."""

@@ -11,9 +11,12 @@ from enum import Enum
 # -- object dictionary indices -------------------------------------------------------
 DEVICE_TYPE = 0x1000
 ERROR_REGISTER = 0x1001
+COMM_CYCLE_PERIOD = 0x1006
+SYNC_WINDOW = 0x1007
 HB_CONSUMER = 0x1016
 HB_PRODUCER = 0x1017
 IDENTITY = 0x1018
+ERROR_BEHAVIOUR = 0x1029
 RPDO1_COMM = 0x1400
 RPDO1_MAP = 0x1600
 TPDO1_COMM = 0x1800
@@ -23,6 +26,7 @@ PWM_EXTENDED_US = 0x2001
 LEAD_UM = 0x2002
 STROKE_COUNTS = 0x2003
 ERROR_CODE = 0x603F
+ABORT_CONNECTION = 0x6007
 CONTROLWORD = 0x6040
 STATUSWORD = 0x6041
 QUICK_STOP_OPTION = 0x605A
@@ -32,13 +36,24 @@ POSITION_ACTUAL = 0x6064
 FOLLOWING_ERROR_WINDOW = 0x6065
 FOLLOWING_ERROR_TIMEOUT = 0x6066
 TARGET_POSITION = 0x607A
+HOME_OFFSET = 0x607C
 SOFTWARE_LIMIT = 0x607D
+QUICK_STOP_DECELERATION = 0x6085
+HOMING_METHOD = 0x6098
+HOMING_SPEEDS = 0x6099
+HOMING_ACCELERATION = 0x609A
 INTERPOLATION_PERIOD = 0x60C2
 SUPPORTED_MODES = 0x6502
 
 PROFILE_402 = 0x0192  # low word of 0x1000 for a CiA 402 drive
 SUPPORTED_CSP = 1 << 7  # 0x6502 bit 7
+SUPPORTED_HOMING = 1 << 5  # 0x6502 bit 5
 MODE_CSP = 8
+MODE_HOMING = 6
+# This project's drive (firmware_proto core/src/od.c 0x1018): only it gets the
+# manufacturer objects 0x2000-0x2003 written.
+OWN_VENDOR_ID = 0x00000000
+OWN_PRODUCT_CODE = 0x53480001
 PDO_INVALID = 0x80000000
 TRANSMISSION_SYNC = 1  # synchronous, every SYNC
 
@@ -83,7 +98,12 @@ CW_SHUTDOWN = 0x0006
 CW_SWITCH_ON = 0x0007
 CW_ENABLE_OPERATION = 0x000F
 CW_FAULT_RESET = 0x0080  # acts on the rising edge of bit 7
+CW_HOMING_START = 0x001F  # enable operation + bit 4 (homing operation start, rising edge)
 
+SW_WARNING = 1 << 7
+SW_TARGET_REACHED = 1 << 10
+SW_HOMING_ATTAINED = 1 << 12  # homing mode
+SW_HOMING_ERROR = 1 << 13  # homing mode
 SW_TARGET_FOLLOWED = 1 << 12  # CSP: "drive follows the command value"
 SW_FOLLOWING_ERROR = 1 << 13
 SW_INTERNAL_LIMIT = 1 << 11
@@ -131,6 +151,9 @@ TOWARDS_ENABLED: dict[State402, int] = {
     State402.READY_TO_SWITCH_ON: CW_SWITCH_ON,
     State402.SWITCHED_ON: CW_ENABLE_OPERATION,
     State402.OPERATION_ENABLED: CW_ENABLE_OPERATION,
+    # Transition 12: the way out of QUICK STOP ACTIVE is disable voltage (shutdown is no
+    # transition from there), then 2, 3, 4 again.
+    State402.QUICK_STOP_ACTIVE: CW_DISABLE_VOLTAGE,
     State402.FAULT: CW_FAULT_RESET,
 }
 
@@ -173,6 +196,22 @@ _ERROR_CLASSES: dict[int, str] = {
 # Reasons this project's drive gives in EMCY manufacturer byte 0 (firmware_proto drive.h).
 _FOLLOWING_REASONS = {1: "setpoint jump larger than the window", 2: "position outside the window too long",
                       3: "target not at the actual position at enable"}
+
+
+# Codes many drives send as warnings: the drive goes on (CAN error passive, a frame overrun,
+# back from bus-off). With an error register of communication and generic bits only, they
+# are counted, not a fault; the statusword still says FAULT if the drive did stop.
+WARNING_CODES = frozenset({0x8110, 0x8120, 0x8140})
+_WARNING_REGISTER_BITS = 0x11  # generic | communication
+
+
+def emcy_is_fault(code: int, error_register: int) -> bool:
+    """Whether an EMCY reports a fault (stop now) or a warning (count it, go on)."""
+    if code & 0xFF00 == 0:
+        return False  # error reset / no error
+    if error_register == 0:
+        return False  # nothing active: a notice
+    return not (code in WARNING_CODES and error_register & ~_WARNING_REGISTER_BITS == 0)
 
 
 def error_meaning(code: int, manufacturer: bytes = b"") -> str:

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.backends import REGISTRY
+from hil.canmaster.bus import parse_can_opts
 from hil.config import Config
 from hil.errors import EXIT_BACKEND, EXIT_USAGE, BackendError, InputError
 from hil.scheduler import check_rate
@@ -53,6 +54,9 @@ def add_backend_arguments(p: argparse.ArgumentParser, default_backend: str = "mi
     g.add_argument("--drives", choices=["inprocess", "external"], default=None,
                    help="inprocess: start six virtual drives on the bus (default for virtual)")
     g.add_argument("--twin", action="store_true", help="the virtual drives' plant is the twin")
+    g.add_argument("--can-opt", action="append", metavar="KEY=VALUE", dest="can_opt",
+                   help="an option passed to python-can's Bus as it is (repeatable), e.g. "
+                        "--can-opt fd=true or a PCAN device_id")
     s = p.add_argument_group("sim backend")
     s.add_argument("--gui", action="store_true", help="open PyBullet's window")
     s.add_argument("--snapshot", action="store_true", help="write a PNG of the twin at the end")
@@ -79,6 +83,8 @@ def backend_options(args: argparse.Namespace, out_dir: str | None) -> dict[str, 
             opts["can_log"] = str(Path(out_dir) / "can.log")
         if str(opts.get("can_log", "")).lower() == "none":
             del opts["can_log"]
+    if getattr(args, "can_opt", None):
+        opts["can_opts"] = parse_can_opts(args.can_opt)
     if getattr(args, "twin", False):
         opts["twin"] = True
     if getattr(args, "gui", False):
@@ -158,4 +164,10 @@ def format_summary(summary: dict[str, Any]) -> list[str]:
         lines.append(f"  fault: {f}")
     for e in summary.get("events", []):
         lines.append(f"  event: {e}")
+    backend = summary.get("backend_summary") or {}
+    for w in backend.get("warnings", []):
+        lines.append(f"  warning: {w}")
+    for e in backend.get("events", []):
+        if e.startswith("node ") and ("EMCY warning" in e or "warning bit" in e):
+            lines.append(f"  warning: {e}")
     return lines

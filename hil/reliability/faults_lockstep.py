@@ -272,7 +272,8 @@ def sc_bus_error(config: Config, platform: Platform, out: Path) -> Result:
     ls, escaped, fb = _with_failing_adapter(config, platform, out, fail_send=True)
     record_limits(res, ls.rows, ls.summary or None, platform.stroke_m)
     drives_safe, after = _drives_left_alone(ls)
-    res.safe_state = "every drive in FAULT by its heartbeat consumer (master silent), servo unpowered"
+    res.safe_state = ("every drive in FAULT by its own watch (master silent: RPDO time-out or heartbeat "
+                      "consumer), servo unpowered")
     res.time_to_safe_s = after
     if escaped is not None:
         res.observed = (f"{type(escaped).__module__}.{type(escaped).__name__} escaped the run loop "
@@ -282,7 +283,8 @@ def sc_bus_error(config: Config, platform: Platform, out: Path) -> Result:
                         + "; ".join(ls.summary.get("faults", [])[:1]))
     res.detail.append(f"send errors raised: {fb.send_errors if fb else 0}")
     res.detail.append("drives left alone after the master's bus died: "
-                      + ("all FAULT 0x8130, pulses off" if drives_safe else "NOT all faulted"))
+                      + ("all FAULT (0x8250 RPDO time-out / 0x8130 heartbeat), pulses off" if drives_safe
+                         else "NOT all faulted"))
     return res.finish(**{
         "run ends with a reported fault (exit 1, summary written)":
             escaped is None and ls.summary.get("exit_code") == EXIT_FAULT,
@@ -295,7 +297,8 @@ def sc_bus_error_recv(config: Config, platform: Platform, out: Path) -> Result:
     res = Result("bus-error-recv", "the master's adapter stops receiving at t = 3 s "
                  "(python-can recv raises CanOperationError; send still works)",
                  "run ends with a fault (exit 1) naming the receive error; the quick stop still "
-                 "goes out to all six; then, master silent, every drive FAULT 0x8130")
+                 "goes out to all six; then, master silent, every drive FAULT on its own (0x8250 "
+                 "RPDO time-out or 0x8130 heartbeat)")
     ls, escaped, fb = _with_failing_adapter(config, platform, out, fail_send=False, fail_recv=True)
     record_limits(res, ls.rows, ls.summary or None, platform.stroke_m)
     faults = list(ls.summary.get("faults", [])) if escaped is None else []
@@ -304,13 +307,13 @@ def sc_bus_error_recv(config: Config, platform: Platform, out: Path) -> Result:
     period = 1.0 / config.scheduler.rate_hz
     if ls.t_inject is not None and ls.rows:
         res.time_to_safe_s = ls.rows[-1].t_s + period - ls.t_inject
-    res.safe_state = "all six quick-stopped by the master, then FAULT by their heartbeat consumers"
+    res.safe_state = "all six quick-stopped by the master, then FAULT by their own watch"
     res.observed = (f"{type(escaped).__name__} escaped the run loop: {escaped}" if escaped is not None
                     else f"exit {ls.summary.get('exit_code')}; " + "; ".join(faults[:1]))
     res.detail.append(f"receive errors raised: {fb.recv_errors if fb else 0}")
     res.detail.append(f"drive states after the run: {', '.join(stopped)}")
     if after is not None:
-        res.detail.append(f"then FAULT 0x8130 on their own after {1000 * after:.0f} ms")
+        res.detail.append(f"then FAULT on their own after {1000 * after:.0f} ms")
     return res.finish(**{
         "run ends with a reported fault (exit 1, summary written)":
             escaped is None and ls.summary.get("exit_code") == EXIT_FAULT,
@@ -321,6 +324,11 @@ def sc_bus_error_recv(config: Config, platform: Platform, out: Path) -> Result:
         "drives reach a safe state on their own": drives_safe,
         "nothing sent outside [0, stroke]": res.max_outside_m == 0.0,
     })
+
+
+# A drive left without a master stops by its own watch: the RPDO time-out the master set at
+# bring-up (0x8250, after 5 periods) comes before the heartbeat consumer (0x8130, 350 ms).
+DRIVE_WATCH_CODES = (0x8250, 0x8130)
 
 
 def _drives_left_alone(ls: Lockstep) -> tuple[bool, float | None]:
@@ -336,7 +344,7 @@ def _drives_left_alone(ls: Lockstep) -> tuple[bool, float | None]:
     codes = [d.core.read(0x603F) for d in group.drives.values()]
     pulses = [d.core.pulse_ns for d in group.drives.values()]
     ok = all(d.state.name == "FAULT" for d in group.drives.values()) and all(p == 0 for p in pulses) \
-        and all(c == 0x8130 for c in codes)
+        and all(c in DRIVE_WATCH_CODES for c in codes)
     return ok, steps * 0.001 if ok else None
 
 

@@ -304,7 +304,8 @@ def sc_feed_garbage(config: Config, platform: Platform, out: Path) -> Result:
 def sc_master_killed(config: Config, platform: Platform, out: Path) -> Result:
     res = Result("master-killed", "SIGKILL to the master (`stewart-hil run test2`, external drives "
                  "over udp_multicast) at ≥ 1 s of motion",
-                 "each drive faults itself (heartbeat consumer 0x8130), servo off, legs hold")
+                 "each drive faults itself (its RPDO time-out 0x8250 or heartbeat consumer 0x8130), "
+                 "servo off, legs hold")
     why = netns.problem()
     if why is not None:
         res.skipped = why
@@ -336,7 +337,8 @@ def sc_master_killed(config: Config, platform: Platform, out: Path) -> Result:
         "master killed by SIGKILL": rep.get("master_returncode") == -signal.SIGKILL,
         "legs were moving": rep["max_position_seen"] > 0.005,
         "all six in FAULT": rep["states"] == ["FAULT"] * 6,
-        "all 0x8130 (heartbeat consumer)": rep["error_codes"] == [0x8130] * 6,
+        "all by their own watch (0x8250 RPDO time-out / 0x8130 heartbeat)":
+            len(rep["error_codes"]) == 6 and all(c in (0x8250, 0x8130) for c in rep["error_codes"]),
         "servos unpowered": rep["pulse_ns"] == [0] * 6,
         "legs hold after the fault": rep["positions_end"] == rep["positions_at_fault"],
         "drives' positions within [0, stroke]": rep["min_position_seen"] >= -1e-9

@@ -34,7 +34,7 @@ def test_bringup_configures_every_drive(backend_factory: Callable[..., CanBacken
             (0x1600, 0): 2, (0x1600, 1): 0x60400010, (0x1600, 2): 0x607A0020,
             (0x1800, 1): 0x180 + n, (0x1800, 2): 1, (0x1800, 3): 0, (0x1800, 5): 0,
             (0x1A00, 0): 2, (0x1A00, 1): 0x60410010, (0x1A00, 2): 0x60640020,
-            (0x60C2, 1): 200, (0x60C2, 2): 0xFC,  # 200 x 10^-4 s = the 50 Hz tick
+            (0x60C2, 1): 20, (0x60C2, 2): 0xFD,  # 20 x 10^-3 s: the 50 Hz tick, whole ms at index -3
             (0x607D, 1): 0, (0x607D, 2): 190_000,  # the stroke, 1 count = 1 um
             (0x6065, 0): 5000, (0x6066, 0): 50,  # following error: 5 mm for 50 ms
             (0x605A, 0): 6, (0x6060, 0): 8, (0x6061, 0): 8,
@@ -182,7 +182,8 @@ class _ShowsStatusword:
 
 @pytest.mark.parametrize(("word", "message"), [
     (0x0008, "can: node 3 stays in FAULT after fault reset: statusword 0x0008"),
-    (0x0040, "can: not OPERATION ENABLED after 40 cycles: node 3: SWITCH ON DISABLED"),
+    (0x0040, "can: not OPERATION ENABLED: no state change within 5 s ([can] state_timeout_s): "
+             "node 3: SWITCH ON DISABLED"),
     (0x0027, "can: after enable, not following the command (statusword bit 12): node 3 0x0027"),
 ])
 def test_enable_refuses_a_drive_that_does_not_get_there(

@@ -163,13 +163,15 @@ def test_master_gone_the_drives_stop_by_themselves(backend_factory: Callable[...
         group.step(0.001)
         steps += 1
         assert steps < 1000, [d.state for d in group.drives.values()]
-    # The consumers' timeout is 350 ms after the last of the master's heartbeats (every 100 ms).
-    assert 250 <= steps <= 360
+    # The RPDO time-out the master set at bring-up (5 periods = 100 ms after the last RPDO, one
+    # period of which the ramp's last cycle already stepped) comes before the heartbeat
+    # consumer's 350 ms.
+    assert 70 <= steps <= 110
     stopped = group.plant.positions_m()
     for _ in range(500):
         group.step(0.001)
     for d in group.drives.values():
-        assert d.core.read(0x603F) == 0x8130  # heartbeat consumer: the master's heartbeat is lost
+        assert d.core.read(0x603F) == 0x8250  # RPDO time-out: the master went quiet
         assert d.core.pulse_ns == 0  # servo unpowered; the self-locking screw holds
     assert group.plant.positions_m() == stopped  # nothing moves after the stop
     assert t > 0

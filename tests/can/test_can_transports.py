@@ -80,7 +80,8 @@ def test_master_killed_mid_run_drives_stop(tmp_path: Path) -> None:
     assert r.returncode == 0, (r.stdout, r.stderr)
     rep = json.loads((tmp_path / "drives.json").read_text())
     assert rep["states"] == ["FAULT"] * 6
-    assert rep["error_codes"] == [0x8130] * 6  # each drive's heartbeat consumer tripped
+    # Each drive's own watch tripped: the RPDO time-out (100 ms) before the heartbeat consumer.
+    assert rep["error_codes"] == [0x8250] * 6
     assert rep["pulse_ns"] == [0] * 6
     assert rep["max_position_seen"] > 0.005  # the legs were moving when the master died
     assert rep["positions_end"] == rep["positions_at_fault"]  # and stayed where they stopped

@@ -16,7 +16,9 @@ def test_shipped_file_is_the_dataclass_defaults() -> None:
         value = getattr(Config(), section.name)
         assert f"[{section.name}]" in text
         for f in dataclasses.fields(value):
-            assert f"\n{f.name} =" in text, f"{section.name}.{f.name} missing from default.toml"
+            # A key unset by default (TOML has no null) is shown commented out with an example.
+            line = f"\n# {f.name} =" if getattr(value, f.name) is None else f"\n{f.name} ="
+            assert line in text, f"{section.name}.{f.name} missing from default.toml"
 
 
 def test_paper_anchor_order(config: Config) -> None:
