@@ -8,6 +8,7 @@ down 100 mm in 1 s would need more than the actuators' top speed.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -48,7 +49,10 @@ def build(
     dof: int = 6,
     rate_hz: float = 50.0,
     spiral: SpiralParams | None = None,
+    slowdown: float = 1.0,
 ) -> PoseTrajectory:
+    """``slowdown`` >= 1 stretches every timed segment (and the spiral) by that factor: with
+    the limits scaled down for a first run, the same paths at a pace the limits allow."""
     if dof not in (3, 6):
         raise InputError(f"dof {dof!r}: must be 3 (rotations only) or 6")
     limits = config.planner
@@ -56,10 +60,10 @@ def build(
     if name_or_path == "spiral":
         if dof == 3:
             raise InputError("spiral translates the platform; it cannot run with --dof 3")
-        return build_spiral(
-            spiral or getattr(config, "spiral", None) or SpiralParams(), limits, centre=start,
-            rate_hz=rate_hz, platform=platform
-        )
+        params = spiral or getattr(config, "spiral", None) or SpiralParams()
+        if slowdown != 1.0:
+            params = dataclasses.replace(params, duration_s=params.duration_s * slowdown)
+        return build_spiral(params, limits, centre=start, rate_hz=rate_hz, platform=platform)
     if name_or_path in SEQUENCES:
         seq = shipped_sequence(name_or_path, platform, dof)
     elif _is_path(name_or_path):
@@ -71,4 +75,8 @@ def build(
             f"unknown trajectory {name_or_path!r}; allowed: {', '.join(NAMES)} "
             "or a path to a sequence .toml file"
         )
-    return plan_sequence(seq.name, start, seq.segments, limits, rate_hz=rate_hz, platform=platform)
+    segments = seq.segments
+    if slowdown != 1.0:
+        segments = tuple(dataclasses.replace(g, duration_s=None if g.duration_s is None
+                                             else g.duration_s * slowdown) for g in segments)
+    return plan_sequence(seq.name, start, segments, limits, rate_hz=rate_hz, platform=platform)

@@ -17,7 +17,31 @@ def config_and_platform(args: argparse.Namespace, euler: str | None = None) -> t
     config = load_config(getattr(args, "config", None))
     if euler is not None:
         config = config.replace("geometry", euler=euler)
+    scale = getattr(args, "limits_scale", None)
+    if scale is not None:
+        config = scaled_limits(config, scale)
     return config, Platform.from_config(config)
+
+
+_SCALED_LIMITS = ("max_linear_velocity_m_s", "max_linear_acceleration_m_s2", "max_linear_jerk_m_s3",
+                  "max_angular_velocity_rad_s", "max_angular_acceleration_rad_s2",
+                  "max_angular_jerk_rad_s3", "max_leg_speed_m_s", "max_leg_acceleration_m_s2",
+                  "max_leg_jerk_m_s3")
+
+
+def scaled_limits(config: Config, scale: float) -> Config:
+    """The planner's speed, acceleration and jerk limits times ``scale`` (0, 1]: a first run on
+    new hardware moves slower and softer, with the same paths."""
+    if not (math.isfinite(scale) and 0.0 < scale <= 1.0):
+        raise InputError(f"--limits-scale {scale:g}: must be in (0, 1] (e.g. 0.25 for a first run)")
+    if scale == 1.0:
+        return config
+    p = config.planner
+    changes: dict[str, object] = {}
+    for key in _SCALED_LIMITS:
+        v = getattr(p, key)
+        changes[key] = tuple(x * scale for x in v) if isinstance(v, tuple) else v * scale
+    return config.replace("planner", **changes)
 
 
 def _make_dir(path: Path) -> str | None:

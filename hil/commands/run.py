@@ -48,7 +48,8 @@ def run_trajectory(
     rate = tick_rate(args, config)
     if getattr(args, "repeat", 1) < 1:
         raise InputError(f"--repeat {args.repeat}: must be >= 1")
-    traj = library.build(name, config, platform, dof=args.dof, rate_hz=rate)
+    scale = getattr(args, "limits_scale", None) or 1.0
+    traj = library.build(name, config, platform, dof=args.dof, rate_hz=rate, slowdown=1.0 / scale)
     vmax = config.actuator.max_speed_m_s
     # before anything is even connected
     preflight.require_ok(traj, platform, rate, max_leg_speed_m_s=vmax)

@@ -60,6 +60,9 @@ def add_backend_arguments(p: argparse.ArgumentParser, default_backend: str = "mi
     s = p.add_argument_group("sim backend")
     s.add_argument("--gui", action="store_true", help="open PyBullet's window")
     s.add_argument("--snapshot", action="store_true", help="write a PNG of the twin at the end")
+    p.add_argument("--limits-scale", type=float, metavar="S",
+                   help="the planner's speed, acceleration and jerk limits times S in (0, 1]: "
+                        "a first run on new hardware at e.g. 0.25")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     add_realtime_argument(p)
 

@@ -116,3 +116,21 @@ def test_second_signal_disables_at_once(tmp_path: Path) -> None:
     assert any("immediate disable" in e for e in s["events"])
     rows = list(csv.DictReader((tmp_path / "telemetry.csv").open()))
     assert max(abs(float(rows[-1][f"cmd_stroke{i}_m"])) for i in range(1, 7)) > 1e-3  # not home
+
+
+def test_limits_scale_runs_the_same_path_slower(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # A first run on new hardware: the planner's limits x 0.25, test2's segments stretched by 4.
+    full, slow = tmp_path / "full", tmp_path / "slow"
+    assert main(["run", "test2", "--clock", "sim", "--out", str(full), "--quiet"]) == EXIT_OK
+    assert main(["run", "test2", "--clock", "sim", "--out", str(slow), "--quiet", "--limits-scale",
+                 "0.25"]) == EXIT_OK
+    a = json.loads((full / "summary.json").read_text())
+    b = json.loads((slow / "summary.json").read_text())
+    assert b["peak_leg_speed_m_s"] <= 0.25 * 0.09 + 1e-9 < a["peak_leg_speed_m_s"]
+    assert b["duration_s"] > 3 * a["duration_s"]
+    assert b["limit_violations"] == 0
+    capsys.readouterr()
+    for bad in ("0", "1.5", "-0.25", "nan"):
+        assert main(["run", "test2", "--clock", "sim", "--limits-scale", bad]) == EXIT_USAGE
+        err = capsys.readouterr().err
+        assert "--limits-scale" in err and "must be in (0, 1]" in err and err.count("\n") == 1
