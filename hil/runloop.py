@@ -56,6 +56,41 @@ _DYN_CHUNK = 50
 
 
 @dataclass
+class _Resume:
+    """After a stall the drives held the last setpoint: the legs are at rest where a planned
+    motion was moving. Its clock then restarts at a rate rising from 0 to 1 along a quintic
+    (smootherstep), over a time the leg limits allow, so the legs take the path up again
+    within their acceleration and jerk instead of with a step of speed."""
+
+    ramp_s: float = 0.0
+    left_s: float = 0.0
+    stalls: int = 0
+    delay_s: float = 0.0
+
+    @staticmethod
+    def ramp_for(speed_m_s: float, acc_m_s2: float, jerk_m_s3: float) -> float:
+        """The velocity is v r(t / T), r = 10x^3 - 15x^4 + 6x^5: its acceleration peaks at
+        1.875 v / T and its jerk at 5.774 v / T^2 (both zero at the ends)."""
+        if speed_m_s <= 0:
+            return 0.0
+        return max(1.875 * speed_m_s / acc_m_s2, math.sqrt(5.774 * speed_m_s / jerk_m_s3))
+
+    def start(self, ramp_s: float) -> None:
+        self.stalls += 1
+        self.ramp_s = self.left_s = ramp_s
+
+    def rate(self, period_s: float) -> float:
+        """The motion clock's rate this tick (1 outside a ramp); the time it loses is counted."""
+        if self.left_s <= 0:
+            return 1.0
+        x = min(1.0, 1.0 - (self.left_s - period_s) / self.ramp_s)
+        self.left_s -= period_s
+        r = min(1.0, x * x * x * (10.0 + x * (-15.0 + 6.0 * x)))
+        self.delay_s += (1.0 - r) * period_s
+        return r
+
+
+@dataclass
 class RunResult:
     summary: dict[str, Any]
     exit_code: int
@@ -69,6 +104,7 @@ class _Peaks:
     force: float | None = None
     saturated_ticks: int = 0
     fk_failures: int = 0
+    stale_ticks: int = 0  # ticks with a leg's feedback missing (no fresh TPDO): no FK, no error
     limit_violations: int = 0
     model_force: float = 0.0
     model_power: float = 0.0
@@ -132,8 +168,10 @@ class Runner:
         pk = self._peaks
         if prev is not None and fb.t_s > prev.t_s:
             dt = fb.t_s - prev.t_s
-            pk.meas_leg_speed = max(pk.meas_leg_speed, max(
-                abs(a - b) / dt for a, b in zip(fb.stroke_m, prev.stroke_m, strict=True)))
+            speeds = [abs(a - b) / dt for a, b in zip(fb.stroke_m, prev.stroke_m, strict=True)
+                      if math.isfinite(a) and math.isfinite(b)]
+            if speeds:
+                pk.meas_leg_speed = max(pk.meas_leg_speed, max(speeds))
         if fb.forces_n is not None:
             known = [abs(f) for f in fb.forces_n if f is not None]
             if known:
@@ -186,6 +224,7 @@ class Runner:
         t_end = 0.0
         tm_end = 0.0  # motion time: tick time less the deadlines skipped so far
         lag = 0.0
+        resume = _Resume()
         try:
             self.backend.connect()
             fb = self.backend.enable()
@@ -199,6 +238,9 @@ class Runner:
             meas_guess: np.ndarray | None = start_pose
             state = (start_pose, np.zeros(6), np.zeros(6))
             prev_fb: Feedback | None = fb
+            # A planned motion's clock can be slowed at will (a live one follows its feed).
+            planned_clock = isinstance(source, PlannedMotion)
+            last_speed = 0.0
             stopping = False
             while True:
                 if self.on_tick is not None:
@@ -221,8 +263,13 @@ class Runner:
                 # Skipped deadlines delay the motion's own timeline instead of jumping it:
                 # a setpoint several ticks further along is a jump a drive faults on.
                 lag += tick.skipped * period
-                tm = t - lag
                 stall = tick.skipped * period + tick.late_s
+                if (tick.skipped and ticks > 0 and planned_clock and not stopping
+                        and stall <= self.config.scheduler.max_stall_s):
+                    resume.start(self._resume_ramp_s(last_speed))
+                rate = resume.rate(period) if planned_clock else 1.0
+                lag += (1.0 - rate) * period
+                tm = t - lag
                 if ticks > 0 and stall > self.config.scheduler.max_stall_s and not stopping:
                     # The legs held the last setpoint all along; the timeline went on. Resuming
                     # would be a jump (a drive faults on it), so return home from there.
@@ -236,6 +283,8 @@ class Runner:
                     source, planned, stopping = ret, self._plan_dynamics(ret), True
                 try:
                     pose, vel, acc = source.sample(tm)
+                    if rate != 1.0:  # the clock runs slow: so does the motion
+                        vel, acc = vel * rate, acc * rate * rate
                     sp = self._command(t, [float(v) for v in pose], [float(v) for v in vel])
                 except (GuardViolation, InputError, WorkspaceError) as exc:
                     # The guard refused the next setpoint, or the source could not give one
@@ -268,7 +317,8 @@ class Runner:
                 self._feedback_stats(fb, prev_fb, period)
                 prev_fb = fb
                 pk = self._peaks
-                pk.leg_speed = max(pk.leg_speed, max(abs(v) for v in sp.velocity_m_s))
+                last_speed = max(abs(v) for v in sp.velocity_m_s)
+                pk.leg_speed = max(pk.leg_speed, last_speed)
                 if not planned:
                     pk.dyn_rows.append((list(pose), list(vel), list(acc)))
                     self._model_dynamics()
@@ -304,12 +354,17 @@ class Runner:
         self._model_dynamics(flush=True)
         summary = self._summary(sched, track, ticks, t_end, stopped_by, exit_code)
         summary["motion_delay_s"] = lag
+        summary["resumes"] = {"after_stalls": resume.stalls, "ramp_delay_s": resume.delay_s}
         summary.update({f"sent_{k}": v for k, v in sent_lateness.summary_ms().items()})
         summary["gc"] = pauses.as_dict()
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         return RunResult(summary, exit_code, self.out_dir)
+
+    def _resume_ramp_s(self, speed_m_s: float) -> float:
+        p = self.config.planner
+        return _Resume.ramp_for(speed_m_s, p.max_leg_acceleration_m_s2, p.max_leg_jerk_m_s3)
 
     def _return_from(self, state: tuple[np.ndarray, np.ndarray, np.ndarray], t_s: float,
                      *, moving: bool = True) -> PlannedMotion | None:
@@ -343,6 +398,9 @@ class Runner:
         return plan
 
     def _measured_pose(self, fb: Feedback, guess: np.ndarray | None) -> np.ndarray | None:
+        if fb.extra.get("stale_legs"):
+            self._peaks.stale_ticks += 1  # no pose from an old reading passed off as new
+            return None
         lengths = [s + float(h) for s, h in zip(fb.stroke_m, self.platform.home_leg_m, strict=True)]
         if any(not math.isfinite(v) or v <= 0 for v in lengths):
             self._peaks.fk_failures += 1
@@ -364,7 +422,8 @@ class Runner:
         act, pwm = self.config.actuator, self.config.pwm
         telemetry.write([
             tick.t_s, *cmd, *cmd_legs, *sp.pulse_us, *meas_legs, *mp, tick.late_s * 1000.0,
-            phase, tick.skipped, sent_late_s * 1000.0, *sp.stroke_m, *sp.velocity_m_s, *forces, *body,
+            phase, tick.skipped, sent_late_s * 1000.0, int(fb.extra.get("stale_legs", 0)),
+            *sp.stroke_m, *sp.velocity_m_s, *forces, *body,
             *(motor_angle_deg(s, act) for s in sp.stroke_m), *(duty(p, pwm) for p in sp.pulse_us),
         ])
 
@@ -398,6 +457,7 @@ class Runner:
             "force_limit_n": self.config.actuator.max_force_n,
             "force_saturated_ticks": pk.saturated_ticks,
             "fk_failures": pk.fk_failures,
+            "stale_ticks": pk.stale_ticks,
             "faults": list(self.faults),
             "events": list(self.events),
             "stopped_by": stopped_by,

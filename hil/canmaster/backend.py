@@ -50,6 +50,7 @@ from hil.canmaster.heartbeat import MasterHeartbeat
 from hil.canmaster.localdrives import LocalDrives, latency_s
 from hil.canmaster.plan import Identity
 from hil.canmaster.units import OWN_UNITS, LegUnits
+from hil.canmaster.watch import TpdoPolicy
 from hil.config import Config
 from hil.errors import BackendError, DriveFault, InputError
 from hil.geometry import Platform
@@ -310,10 +311,12 @@ class CanBackend(Backend):
             net.add_node(node)
             nodes[n] = node
         tpdo_timeout = self.cfg.tpdo_timeout_periods * self.period_s
+        policy = TpdoPolicy(self.cfg.tpdo_miss_cycles, self.cfg.tpdo_miss_weight, self.cfg.tpdo_leak_limit,
+                            self.cfg.feedback_max_age_s)
         self.cycle = Cycle(net, nodes, self.period_s, master_id=self.cfg.master_node_id,
                            heartbeat_period_s=self.cfg.heartbeat_period_s,
                            heartbeat_timeout_s=self.cfg.heartbeat_timeout_s,
-                           tpdo_timeout_s=tpdo_timeout)
+                           tpdo_timeout_s=tpdo_timeout, policy=policy)
         for n in self.ids:
             self.cycle.target_limits[n] = self._units[n].span(0.0, self.config.actuator.stroke_m)
         if self.drives == "inprocess":
@@ -497,9 +500,12 @@ class CanBackend(Backend):
 
     def _feedback(self, t_s: float) -> Feedback:
         cycle = self._need_cycle()
-        strokes = tuple(self.stroke_of(n, cycle.last[n].position_counts) if n in cycle.last else math.nan
-                        for n in self.ids)
-        extra: dict[str, float] = {"tpdo_wait_max_ms": 1000.0 * cycle.stats.wait_max_s}
+        # A leg whose drive did not answer this SYNC has no fresh reading: NaN, never the old one
+        # as if it were new (FK and the tracking error skip the tick; telemetry counts it).
+        strokes = tuple(self.stroke_of(n, cycle.last[n].position_counts)
+                        if n in cycle.last and n not in cycle.stale else math.nan for n in self.ids)
+        extra: dict[str, float] = {"tpdo_wait_max_ms": 1000.0 * cycle.stats.wait_max_s,
+                                   "stale_legs": float(len(cycle.stale))}
         forces: tuple[float | None, ...] | None = None
         pose: tuple[float, ...] | None = None
         reading = getattr(self.plant, "reading", None)
@@ -589,6 +595,7 @@ class CanBackend(Backend):
         }
         if self.cycle is not None:
             out.update(self.cycle.stats.as_dict())
+            out["tpdo_watch"] = self.cycle.watch.summary()
             out["statuses"] = list(self.cycle.statuses())
         if self.network is not None:
             out.update(frames_sent=self.network.sent, frames_received=self.network.received,

@@ -67,7 +67,11 @@ class CanConfig:
     following_error_timeout_s: float = 0.05
     max_bus_load: float = 0.70
     master_node_id: int = 127
-    tpdo_timeout_periods: float = 0.8
+    tpdo_timeout_periods: float = 0.8  # the wait for a SYNC's TPDOs; a node not in it is stale
+    tpdo_miss_cycles: int = 3  # all stop when one node misses this many SYNCs in a row
+    tpdo_miss_weight: int = 3  # the leaky counter: + this a miss, -1 an answer ...
+    tpdo_leak_limit: int = 10  # ... and a stop at this
+    feedback_max_age_s: float = 0.1  # or when a leg's newest feedback is older than this
     ramp_in_s: float = 0.1
     drive: tuple[DriveEntry, ...] = ()  # empty: this project's own drives (1 count = 1 um)
     state_timeout_s: float = 5.0  # per CiA 402 state or mode change (brake release, commutation)
@@ -96,6 +100,10 @@ class CanConfig:
         require(self.heartbeat_timeout_s > self.heartbeat_period_s, self, "heartbeat_timeout_s",
                 "must be longer than heartbeat_period_s")
         in_range(self, "tpdo_timeout_periods", 0.0, 1.0, open_lo=True)
+        in_range(self, "tpdo_miss_cycles", 1, 1000)
+        in_range(self, "tpdo_miss_weight", 0, 1000)
+        in_range(self, "tpdo_leak_limit", 1, 100000)
+        positive(self, "feedback_max_age_s")
         positive(self, "ramp_in_s")
         positive(self, "state_timeout_s")
         non_negative(self, "rpdo_timeout_periods")

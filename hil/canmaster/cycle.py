@@ -16,9 +16,10 @@ own thread (``pump``), so a run is one thread and the same every time.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -27,6 +28,7 @@ import canopen
 from hil.canmaster import frames
 from hil.canmaster import objects as od
 from hil.canmaster.bus import MasterNetwork
+from hil.canmaster.watch import TpdoPolicy, TpdoWatch
 
 
 class CycleFault(Exception):
@@ -87,7 +89,9 @@ class Cycle:
 
     def __init__(self, network: MasterNetwork, nodes: dict[int, canopen.RemoteNode], period_s: float,
                  *, master_id: int, heartbeat_period_s: float, heartbeat_timeout_s: float,
-                 tpdo_timeout_s: float, clock: Callable[[], float] = time.monotonic) -> None:
+                 tpdo_timeout_s: float, clock: Callable[[], float] = time.monotonic,
+                 policy: TpdoPolicy | None = None) -> None:
+        policy = policy or TpdoPolicy()
         self.network = network
         self.nodes = nodes
         self.ids = list(nodes)
@@ -104,6 +108,13 @@ class Cycle:
         self.burst_lock = threading.Lock()
         self._cond = threading.Condition()
         self._got: dict[int, frames.Tpdo1] = {}
+        self._returned: set[int] = set()  # the nodes whose answer the last exchange returned
+        self._late_prev: dict[int, frames.Tpdo1] = {}
+        self._sync_wall = 0.0  # time.time() just before this cycle's SYNC went out
+        self._sync_t = 0.0  # the cycle clock's time of this cycle's SYNC
+        self.watch = TpdoWatch(policy, self.ids)
+        # The nodes whose feedback is not fresh as of the last exchange (no answer to its SYNC).
+        self.stale: set[int] = set()
         # Per node this cycle: the frame's receive timestamp and when it was handed over.
         self._stamps: dict[int, tuple[float, float]] = {}
         self.last: dict[int, frames.Tpdo1] = {}
@@ -149,9 +160,15 @@ class Cycle:
         node = can_id - od.COB_TPDO1
         sample = frames.parse_tpdo1(bytes(data))  # length checked before dispatch
         with self._cond:
-            if node in self._got:
-                self.stats.tpdo_duplicates += 1  # keep the first: that one answered the SYNC
+            if abs(timestamp - time.time()) < _STAMP_ON_HOST_S and timestamp < self._sync_wall:
+                # Stamped before this cycle's SYNC went out: the answer to the one before,
+                # handed over late. Data of that SYNC, never this one's.
+                self._late_prev[node] = sample
                 return
+            if node in self._got:
+                # Two in one cycle: a drive held by its host answers the SYNC before and this
+                # one back to back. Answers come in order: the later is this SYNC's.
+                self.stats.tpdo_duplicates += 1
             self._got[node] = sample
             self._stamps[node] = (timestamp, time.perf_counter())
             self.stats.tpdos += 1
@@ -238,6 +255,9 @@ class Cycle:
             for n, cw, tgt in zip(self.ids, cws, targets, strict=True):
                 self.network.send_frame(frames.rpdo1(n, cw, tgt))
                 self.last_targets[n] = tgt
+            with self._cond:
+                self._sync_wall = time.time()
+                self._sync_t = self.now()
             self.network.send_frame(frames.sync())
         self.stats.rpdos += len(self.ids)
         self.stats.syncs += 1
@@ -266,11 +286,15 @@ class Cycle:
 
     def exchange(self, cws: Sequence[int], targets: Sequence[int], *, check: str = "run",
                  timeout_s: float | None = None) -> dict[int, frames.Tpdo1]:
-        """One tick: RPDOs + SYNC out, every node's TPDO back (or a CycleFault).
+        """One tick: RPDOs + SYNC out, the TPDOs that answer it back (a dict by node).
 
-        ``check``: "run" (during motion: anything but OPERATION ENABLED, and a
-        following-error bit, is a fault), "enable" (a drive in FAULT is reported in
-        its statusword, not raised), "shutdown" (nothing raises; whatever came back).
+        A node that does not answer within the wait is stale for this tick (in
+        ``stale``; ``last`` keeps its newest sample) and the cycle goes on, until
+        the watch (:mod:`hil.canmaster.watch`) says stop: then a CycleFault, as for
+        a node that never answered at all. ``check``: "run" (during motion:
+        anything but OPERATION ENABLED, and a following-error bit, is a fault),
+        "enable" (a drive in FAULT is reported in its statusword, not raised),
+        "shutdown" (nothing raises; whatever came back).
         """
         lenient = check == "shutdown"
         if self._fault is not None and not lenient:
@@ -280,47 +304,90 @@ class Cycle:
         if self.pump is not None:
             self.pump()  # what came since the last tick belongs to no SYNC of this one
         with self._cond:
+            # Answers to the last SYNC that came after the wait but before this SYNC: data.
+            late = {n: v for n, v in self._got.items() if n not in self._returned}
+            prev_t = self._sync_t
             self._got = {}
             self._stamps = {}
+            self._late_prev = {}
+            self._sync_wall = math.inf  # until this SYNC goes out, anything is the last one's
+        self._take_late(late, prev_t)
         t0 = time.perf_counter()
         self._send_burst(cws, targets)
         sent = time.time()
         wait = self.tpdo_timeout_s if timeout_s is None else timeout_s
-        late: list[int] = []
+        stamped_late: list[int] = []
         if self.lockstep:
             self._advance_lockstep()
             got = dict(self._got)
         else:
-            got, late = self._await_tpdos(t0, sent, wait, lenient)
+            got, stamped_late = self._await_tpdos(t0, sent, wait, lenient)
         dt = time.perf_counter() - t0
         st = self.stats
         st.cycles += 1
         st.wait_sum_s += dt
         st.wait_max_s = max(st.wait_max_s, dt)
+        st.tpdo_late += len(stamped_late)  # stamped past the wait, handed over in it: data
+        with self._cond:
+            self._returned = set(got)
+            prev_late = dict(self._late_prev)
+            self._late_prev = {}
+            sync_t = self._sync_t
         self.last.update(got)
+        self._take_late(prev_late, prev_t, got)
+        missing = [n for n in self.ids if n not in got]
+        self.stale = set(missing)
         if lenient:
             return got
         if self._fault is not None:
             raise self._fault
-        missing = [n for n in self.ids if n not in got]
-        if missing:
-            st.tpdo_missing += len(missing)
-            why = self.network.receive_error
-            self.raise_fault(CycleFault(
-                missing[0], CODE_PDO_TIMEOUT,
-                f"TPDO1 for SYNC {st.syncs} {'missing' if self.lockstep else 'not within'}"
-                + ("" if self.lockstep else f" {1000 * wait:.1f} ms")
-                + f" (node(s) {', '.join(map(str, missing))} silent or frames lost)"
-                + (f"; receiving stopped: {why}" if why else "")))
-        if late:
-            st.tpdo_late += len(late)
-            self.raise_fault(CycleFault(
-                late[0], CODE_PDO_TIMEOUT,
-                f"TPDO1 for SYNC {st.syncs} late: sent after {1000 * wait:.1f} ms "
-                f"(node(s) {', '.join(map(str, late))})"))
+        # The last SYNC's answers have had their chance (stamped before this SYNC went out):
+        # what it still lacks is a miss, judged now; this SYNC's lack waits for the next.
+        self.watch.confirm()
+        self._judge()
         for n in self.ids:
+            if n in got:
+                self.watch.answered(n, sync_t)
+            else:
+                self.watch.missed(n)
+        st.tpdo_missing += len(missing)
+        never = [n for n in missing if n not in self.last]
+        if never:
+            self._stop_for(never[0], "no TPDO1 at all yet")
+        # The age of the newest reading is judged now; a miss at the next SYNC (_judge).
+        age = self.watch.too_old(sync_t)
+        if age is not None:
+            self._stop_for(*age)
+        for n in got:
             self._check_status(n, got[n].statusword, check)
         return got
+
+    def _judge(self) -> None:
+        verdict = self.watch.verdict()
+        if verdict is not None:
+            self._stop_for(*verdict)
+
+    def _stop_for(self, node: int, why: str) -> None:
+        recv = self.network.receive_error
+        silent = sorted(self.stale)
+        self.raise_fault(CycleFault(
+            node, CODE_PDO_TIMEOUT,
+            f"{why}, at SYNC {self.stats.syncs}"
+            + (f" (node(s) {', '.join(map(str, silent))} silent or frames lost)" if silent else "")
+            + (f"; receiving stopped: {recv}" if recv else "")))
+
+    def _take_late(self, late: dict[int, frames.Tpdo1], sync_t: float,
+                   fresh: Collection[int] = ()) -> None:
+        """Answers to the SYNC before this one, come too late for its tick: they count as
+        answers (a late TPDO is no miss) and update ``last`` where nothing newer came."""
+        for n, sample in late.items():
+            took = self.watch.late(n, sync_t)
+            if took:
+                self.stats.tpdo_late += 1
+                self.stats.tpdo_missing -= 1  # it came: late, not missing
+                self.stale.discard(n)
+            if (took or n not in self.last) and n not in fresh:
+                self.last[n] = sample
 
     def _await_tpdos(self, t0: float, sent: float, wait: float,
                      lenient: bool) -> tuple[dict[int, frames.Tpdo1], list[int]]:

@@ -54,7 +54,8 @@ def walk_to_enabled(cycle: Cycle, ids: list[int], targets: list[int], pace: Pace
     seen: dict[int, od.State402] = {}
     since = dict.fromkeys(ids, cycle.now())
     while True:
-        got = cycle.exchange(cws, targets, check="enable")
+        cycle.exchange(cws, targets, check="enable")
+        got = cycle.last  # a node that missed this SYNC: its newest answer
         states = {n: od.decode_statusword(got[n].statusword) for n in ids}
         if all(s is od.State402.OPERATION_ENABLED for s in states.values()):
             return
@@ -94,7 +95,8 @@ def home(cycle: Cycle, ids: list[int], homing: dict[int, float], held: list[int]
     and without leaving OPERATION ENABLED; else BackendError naming the leg's node."""
     cws = [od.CW_ENABLE_OPERATION] * len(ids)
     targets = list(held)
-    got = cycle.exchange(cws, targets, check="enable")  # bit 4 low first: the start is an edge
+    cycle.exchange(cws, targets, check="enable")  # bit 4 low first: the start is an edge
+    got = cycle.last
     before = {n: bool(got[n].statusword & od.SW_HOMING_ATTAINED) for n in homing}
     cleared = {n: not before[n] for n in homing}
     for i, n in enumerate(ids):
@@ -105,7 +107,8 @@ def home(cycle: Cycle, ids: list[int], homing: dict[int, float], held: list[int]
     cycles = 0
     while len(done) < len(homing):
         pace()
-        got = cycle.exchange(cws, targets, check="enable")
+        cycle.exchange(cws, targets, check="enable")
+        got = cycle.last
         cycles += 1
         now = cycle.now()
         for i, n in enumerate(ids):
@@ -142,7 +145,8 @@ def hold_enabled(cycle: Cycle, ids: list[int], cycles: int, pace: Pace, fit: Fit
     got = cycle.last
     for _ in range(max(1, cycles)):
         pace()
-        got = cycle.exchange([od.CW_ENABLE_OPERATION] * len(ids), held)
+        cycle.exchange([od.CW_ENABLE_OPERATION] * len(ids), held)
+        got = cycle.last
     lost = [n for n in ids if not got[n].statusword & od.SW_TARGET_FOLLOWED]
     if lost:
         raise BackendError("can: after enable, not following the command (statusword bit 12): "

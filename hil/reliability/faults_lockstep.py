@@ -16,7 +16,7 @@ from typing import Any
 import can
 
 from hil.config import Config
-from hil.errors import EXIT_FAULT
+from hil.errors import EXIT_FAULT, EXIT_OK
 from hil.geometry import Platform
 from hil.reliability.faultbase import (
     INJECT_AT_S,
@@ -161,48 +161,60 @@ def sc_drive_silent(config: Config, platform: Platform, out: Path) -> Result:
     return _can_fault_result(res, Lockstep(config, platform, out, arm=arm).run(), 4, (0x8250,))
 
 
+def _ride_through_result(res: Result, ls: Lockstep, **more: bool) -> Result:
+    """A fault the chain rides through: the run completes, nothing stops, nothing outside."""
+    s = ls.summary
+    b = s.get("backend_summary") or {}
+    record_limits(res, ls.rows, s, ls.platform.stroke_m)
+    res.observed = (f"exit {s.get('exit_code')}; TPDOs missing {b.get('tpdo_missing')}, late "
+                    f"{b.get('tpdo_late')}; stale ticks {s.get('stale_ticks')}; "
+                    + ("no fault" if not s.get("faults") else f"fault: {s['faults'][0]}"))
+    res.safe_state = "none needed: the legs had fresh setpoints every tick; stale readings skipped"
+    return res.finish(**{"exit 0": s.get("exit_code") == EXIT_OK, "no fault": not s.get("faults"),
+                         "injected after motion started": ls.t_inject is not None,
+                         **more, **limits_ok(res)})
+
+
 def sc_tpdo_dropped(config: Config, platform: Platform, out: Path) -> Result:
     res = Result("tpdo-dropped", "one TPDO1 of node 3 lost at t = 3 s",
-                 "quick stop all, node 3 0x8250, exit 1")
+                 "one stale tick for leg 3, counted; the run goes on, exit 0")
 
     def arm(ls: Lockstep) -> None:
         assert ls.tap is not None
         ls.tap.drop = first(1, lambda m: m.arbitration_id == 0x183)
     ls = Lockstep(config, platform, out, arm=arm).run()
     res.detail.append(f"frames dropped: {ls.tap.dropped if ls.tap else 0}")
-    r = _can_fault_result(res, ls, 3, (0x8250,))
-    return r.finish(**{"exactly one frame dropped": ls.tap is not None and ls.tap.dropped == 1})
+    b = ls.summary.get("backend_summary") or {}
+    return _ride_through_result(res, ls, **{
+        "exactly one frame dropped": ls.tap is not None and ls.tap.dropped == 1,
+        "counted: one missing, one stale tick": b.get("tpdo_missing") == 1
+        and ls.summary.get("stale_ticks") == 1})
 
 
 def sc_tpdo_delayed(config: Config, platform: Platform, out: Path) -> Result:
     # Wall clock: lateness needs real time (in lockstep a frame is either there or not).
-    cfg = config.replace("can", tpdo_timeout_periods=0.95)
-    deadline = cfg.can.tpdo_timeout_periods / cfg.scheduler.rate_hz
-    delay = 1.5 * deadline
-    res = Result("tpdo-delayed", f"node 2's TPDO1 delayed {delay * 1000:.0f} ms from t = 3 s "
-                 f"(deadline {deadline * 1000:.0f} ms; wall clock)",
-                 "quick stop all, node 2 0x8250, exit 1")
+    cfg = config.replace("can", tpdo_timeout_periods=0.5)
+    period = 1.0 / cfg.scheduler.rate_hz
+    deadline = cfg.can.tpdo_timeout_periods * period
+    delay = 0.75 * period
+    res = Result("tpdo-delayed", f"node 2's TPDO1 {delay * 1000:.0f} ms after each SYNC from t = 3 s "
+                 f"(the master waits {deadline * 1000:.0f} ms; the next SYNC is at "
+                 f"{period * 1000:.0f} ms; wall clock)",
+                 "late answers are data: counted late, leg 2 stale for its tick; no stop, exit 0")
 
     def arm(ls: Lockstep) -> None:
         assert ls.tap is not None
         ls.tap.delay_s = delay
         ls.tap.late = lambda m: m.arbitration_id == 0x182
-    for attempt in range(1, WALL_ATTEMPTS + 1):
-        ls = Lockstep(cfg, platform, out if attempt == 1 else out / f"attempt{attempt}", arm=arm,
-                      clock_name="wall").run()
-        held = held_before_injection(ls)
-        if held is None:
-            break
-        res.detail.append(f"attempt {attempt} stopped before the injection with the master's own tick "
-                          f"{held:.0f} ms late (the host held the process): "
-                          f"{ls.summary['faults'][0]}; run again")
+    ls = Lockstep(cfg, platform, out, arm=arm, clock_name="wall").run()
     if ls.tap is not None:
         res.detail.append(f"TPDOs delayed {ls.tap.delayed}, delivered late {ls.tap.released}")
-    r = _can_fault_result(res, ls, 2, (0x8250,))
-    return r.finish(**{"TPDO delayed, not dropped": ls.tap is not None and ls.tap.delayed >= 1
-                       and ls.tap.dropped == 0,
-                       "detected at or after the injection":
-                           r.time_to_safe_s is not None and r.time_to_safe_s >= 0.0})
+    b = ls.summary.get("backend_summary") or {}
+    delayed = ls.tap.delayed if ls.tap is not None else 0
+    # A timer on a busy host may fire past the next SYNC now and then: a miss, ridden through.
+    return _ride_through_result(res, ls, **{
+        "TPDOs delayed, not dropped": delayed >= 50 and ls.tap is not None and ls.tap.dropped == 0,
+        "most counted late, not missing": int(b.get("tpdo_late", 0)) >= 0.9 * delayed})
 
 
 def sc_emcy(config: Config, platform: Platform, out: Path) -> Result:

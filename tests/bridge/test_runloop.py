@@ -276,7 +276,9 @@ def test_skipped_deadlines_delay_the_motion_instead_of_jumping_it(config: Config
     s = result.summary
     # woken at 2.045 s for tick 100 (due 2.00 s): ticks 100 and 101 dropped, 102 runs
     assert result.exit_code == EXIT_OK and s["skipped"] == 2
-    assert s["motion_delay_s"] == pytest.approx(0.04)
+    # The clock waited for the two skipped deadlines, then restarted on its ramp.
+    assert s["resumes"]["after_stalls"] == 1 and s["resumes"]["ramp_delay_s"] > 0
+    assert s["motion_delay_s"] == pytest.approx(0.04 + s["resumes"]["ramp_delay_s"])
     # no setpoint is further from the one before than a tick of top leg speed
     step = max(max(abs(a - b) for a, b in zip(x.stroke_m, y.stroke_m, strict=True))
                for x, y in zip(rec.sent, rec.sent[1:], strict=False))

@@ -57,25 +57,67 @@ def test_drive_that_stops_answering(backend_factory: Callable[..., CanBackend]) 
     box, wrap = _lossy()
     b = _enabled(backend_factory, drive_bus_wrap=wrap)
     box[0].drop = lambda m: (m.arbitration_id & 0x7F) == 4  # node 4 falls silent
+    hold(b, START, 3)  # stale for three ticks: leg 4 has no reading, the others do
+    fb = b.read()
+    assert fb.stroke_m[3] != fb.stroke_m[3] and fb.extra["stale_legs"] == 1
+    assert fb.stroke_m[:3] == pytest.approx(START[:3], abs=1e-5)
     with pytest.raises(DriveFault) as err:
         hold(b, START, 1)
     f = err.value
     assert (f.node, f.code) == (4, 0x8250)
-    assert "TPDO1 for SYNC" in f.meaning and "node(s) 4 silent" in f.meaning
+    assert f.meaning.startswith("TPDO1 missing 3 SYNCs in a row") and "node(s) 4 silent" in f.meaning
     _assert_all_quick_stopped(b)  # node 4 still hears the master: it stops too
     b.disable()
     assert b.summary()["fault"] == {"node": 4, "code": "0x8250", "meaning": f.meaning}
 
 
-def test_dropped_tpdo(backend_factory: Callable[..., CanBackend]) -> None:
+def test_one_dropped_tpdo_is_one_stale_tick(backend_factory: Callable[..., CanBackend]) -> None:
     box, wrap = _lossy()
     b = _enabled(backend_factory, drive_bus_wrap=wrap)
     box[0].drop = first(1, lambda m: m.arbitration_id == 0x183)
+    hold(b, START, 1)
+    assert b.read().extra["stale_legs"] == 1
+    hold(b, START, 5, t0=0.02)
+    s = b.summary()
+    assert s["fault"] is None and s["tpdo_missing"] == 1
+    assert s["tpdo_watch"] == {"3": {"missed": 1, "late": 0, "longest_run": 1}}
+    assert b.read().extra["stale_legs"] == 0
+
+
+def test_a_drive_missing_too_often_trips_its_leaky_counter(
+        backend_factory: Callable[..., CanBackend]) -> None:
+    # Every other answer of node 5 lost: never three in a row, but +3 a miss, -1 an answer
+    # climbs 2 per two SYNCs to the limit of 10.
+    box, wrap = _lossy()
+    b = _enabled(backend_factory, drive_bus_wrap=wrap)
+    count = [0]
+
+    def every_other(m: can.Message) -> bool:
+        if m.arbitration_id != 0x185:
+            return False
+        count[0] += 1
+        return count[0] % 2 == 1
+
+    box[0].drop = every_other
+    with pytest.raises(DriveFault) as err:
+        hold(b, START, 20)
+    assert (err.value.node, err.value.code) == (5, 0x8250)
+    assert "leaky counter 11 >= 10" in err.value.meaning and "5 missed in all" in err.value.meaning
+
+
+def test_feedback_older_than_its_bound_stops_all(backend_factory: Callable[..., CanBackend],
+                                                 config: Config) -> None:
+    # With more misses allowed in a row, the age of the newest reading is the bound: 100 ms
+    # at 50 Hz is the fifth SYNC without an answer, stopped at the sixth.
+    cfg = config.replace("can", tpdo_miss_cycles=20, tpdo_leak_limit=1000)
+    box, wrap = _lossy()
+    b = _enabled(lambda **kw: backend_factory(cfg, **kw), drive_bus_wrap=wrap)
+    box[0].drop = lambda m: m.arbitration_id == 0x182
+    hold(b, START, 5)
     with pytest.raises(DriveFault) as err:
         hold(b, START, 1)
-    assert (err.value.node, err.value.code) == (3, 0x8250)
-    assert b.summary()["tpdo_missing"] == 1
-    _assert_all_quick_stopped(b)
+    assert (err.value.node, err.value.code) == (2, 0x8250)
+    assert "newest feedback 120 ms old (limit [can] feedback_max_age_s = 100 ms)" in err.value.meaning
 
 
 def test_emcy_from_a_drive(backend_factory: Callable[..., CanBackend], channel: str) -> None:

@@ -1,6 +1,7 @@
 """A late TPDO on the wall clock is judged by when it was on the bus, not by when the
 master's thread got to see it: a master that fell behind does not blame drives that
-answered in time, and a drive that answered late is still caught.
+answered in time; a TPDO late but before the next SYNC is data; answers to an earlier
+SYNC never pass for fresh; a drive silent for three SYNCs stops all six.
 
 10 Hz with a TPDO timeout of half a period, so every margin here is tens of ms."""
 
@@ -28,7 +29,9 @@ RATE_HZ = 10.0  # period 100 ms; the TPDOs are due within 50 ms, the grace runs 
 @pytest.fixture
 def slow_config(config: Config) -> Config:
     # A wider following-error window, so 10 Hz is allowed at top leg speed.
-    can_cfg = dataclasses.replace(config.can, tpdo_timeout_periods=0.5, following_error_window_m=0.02)
+    # Feedback may be older than the 100 ms default here: one period is 100 ms.
+    can_cfg = dataclasses.replace(config.can, tpdo_timeout_periods=0.5, following_error_window_m=0.02,
+                                  feedback_max_age_s=0.5)
     return dataclasses.replace(config, can=can_cfg)
 
 
@@ -61,22 +64,64 @@ def test_master_behind_but_tpdos_on_time_is_no_fault(
     assert b.summary()["fault"] is None
 
 
-@pytest.mark.parametrize(("delay_s", "words"), [(0.07, "late: sent after 50.0 ms"),
-                                                (0.25, "not within 50.0 ms")])
-def test_drive_that_answers_late_is_a_fault(
-        backend_factory: Callable[..., CanBackend], slow_config: Config,
-        delay_s: float, words: str) -> None:
+def _tap(make: Callable[..., CanBackend], cfg: Config) -> tuple[CanBackend, DriveBusTap]:
     box: list[DriveBusTap] = []
 
     def wrap(bus: can.BusABC) -> Any:
         box.append(DriveBusTap(bus))
         return box[0]
 
-    b = _enabled(backend_factory, slow_config, drive_bus_wrap=wrap)
-    box[0].delay_s = delay_s
-    box[0].late = first(1, lambda m: m.arbitration_id == od.COB_TPDO1 + 3)
+    return _enabled(make, cfg, drive_bus_wrap=wrap), box[0]
+
+
+def test_a_tpdo_after_the_wait_but_before_the_next_sync_is_data(
+        backend_factory: Callable[..., CanBackend], slow_config: Config) -> None:
+    # Node 3 answers one SYNC 70 ms late: past the 50 ms the master waits, before the next
+    # SYNC (100 ms). Not a fault (it was: "TPDO1 late"), counted, the run goes on.
+    b, tap = _tap(backend_factory, slow_config)
+    tap.delay_s = 0.07
+    tap.late = first(1, lambda m: m.arbitration_id == od.COB_TPDO1 + 3)
+    hold(b, START, 3)
+    s = b.summary()
+    assert tap.delayed == 1 and s["fault"] is None
+    assert s["tpdo_late"] == 1 and s["tpdo_missing"] == 0
+    assert b.read().stroke_m == pytest.approx(START, abs=1e-5)
+
+
+def test_answers_handed_over_after_the_next_sync_are_late_data_not_fresh(
+        backend_factory: Callable[..., CanBackend], slow_config: Config) -> None:
+    b = _enabled(backend_factory, slow_config)
+    assert b.network is not None
+    armed = [True]
+    seen: list[tuple[float, ...]] = []
+
+    def stall(can_id: int, data: bytearray, timestamp: float) -> None:
+        # The receiving thread stops for 130 ms after node 1's TPDO: nodes 2-6 answered in
+        # time but are handed over only after the next SYNC went out.
+        if armed[0]:
+            armed[0] = False
+            time.sleep(0.13)
+
+    b.network.subscribe(od.COB_TPDO1 + 1, stall)
+    for k in range(3):
+        hold(b, START, 1, t0=k * 0.1)
+        seen.append(b.read().stroke_m)
+    s = b.summary()
+    assert s["fault"] is None
+    # The stalled tick had no fresh reading of nodes 2-6 (nan, not the last one as new) ...
+    assert sum(1 for row in seen for v in row if v != v) == 5
+    # ... and their answers, stamped before the next SYNC, counted as late answers, not misses.
+    assert s["tpdo_late"] == 5 and s["tpdo_missing"] == 0
+    assert s["tpdo_watch"] == {str(n): {"missed": 0, "late": 1, "longest_run": 0} for n in range(2, 7)}
+
+
+def test_a_drive_silent_for_three_syncs_stops_all(
+        backend_factory: Callable[..., CanBackend], slow_config: Config) -> None:
+    b, tap = _tap(backend_factory, slow_config)
+    tap.drop = lambda m: m.arbitration_id == od.COB_TPDO1 + 3
+    hold(b, START, 3)  # three SYNCs without node 3: stale, the cycle goes on
+    assert b.read().stroke_m[2] != b.read().stroke_m[2]  # nan
     with pytest.raises(DriveFault) as err:
-        hold(b, START, 3)
+        hold(b, START, 1)
     assert (err.value.node, err.value.code) == (3, 0x8250)
-    assert words in err.value.meaning and "node(s) 3" in err.value.meaning
-    assert box[0].delayed == 1
+    assert "TPDO1 missing 3 SYNCs in a row (limit [can] tpdo_miss_cycles = 3)" in err.value.meaning

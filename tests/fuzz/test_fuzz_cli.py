@@ -136,6 +136,16 @@ SPECS: dict[str, Spec] = {
                  suffix=unknown_plus(["sim-can", "sim-twin", "wall-spiral", "wall-follow"])),
     "faults": Spec({"--fast": None, "--out": OUT},
                    suffix=unknown_plus(["emcy", "sigint", "drive-silent"])),
+    # Read-only bus commands on an empty virtual bus: nothing answers, fast (no LSS, no wait).
+    "can": Spec({"--interface": ["virtual", "nope", ""], "--channel": ["{channel}", ""],
+                 "--bitrate": CAN_OPTS["--bitrate"], "--json": None, "--no-lss": None,
+                 "--can-opt": ["fd=true", "x", "=1", "receive_own_messages=false", "bitrate=5", ""],
+                 "--listen": ["0", "0.01", "-1", "nan", "inf", "x", "61"]},
+                first=["scan"], prefix=("--listen", "0", "--no-lss", "--channel", "{channel}")),
+    "can-probe": Spec({"--interface": ["virtual", "nope"], "--json": None, "--configure": None,
+                       "--node": ["1", "0", "200", "x", "-1"], "--rate": RATES,
+                       "--can-opt": ["fd=true", "x", ""]},
+                      first=["probe"], prefix=("--channel", "{channel}")),
     "bench": Spec({"--json": FILE_OUT},
                   suffix=st.sampled_from(["gc", " gc", "gc,", "gc,nope", "GC", "nope"]).map(
                       lambda only: ["--only", only])),
@@ -182,7 +192,7 @@ def words(draw: st.DrawFn, spec: Spec) -> list[str]:
 @st.composite
 def argvs(draw: st.DrawFn, name: str) -> list[str]:
     spec = SPECS[name]
-    command = "run" if name == "run-backends" else name
+    command = {"run-backends": "run", "can-probe": "can"}.get(name, name)
     head: list[str] = []
     if draw(st.integers(0, 3)) == 0:
         head = ["--config", draw(st.sampled_from(["{good}", "{bad}", "{junk}", "/nonexistent.toml",

@@ -17,6 +17,7 @@ from hil.reliability.faults import SCENARIOS, run_scenario
 
 FAST = ["drive-silent", "tpdo-dropped", "tpdo-delayed", "emcy", "following-error", "drive-reboot",
         "stall-200ms", "bus-error-recv"]
+RIDDEN_THROUGH = ("tpdo-dropped", "tpdo-delayed")  # a lost or late TPDO is no stop (issue 15)
 
 
 @pytest.mark.parametrize("name", FAST)
@@ -25,7 +26,10 @@ def test_scenario_checks_out(name: str, config: Config, platform: Platform, tmp_
     assert r.skipped is None
     assert r.ok, (r.observed, {k: v for k, v in r.checks.items() if not v}, r.detail)
     assert r.limit_violations == 0 and r.max_outside_m == 0.0
-    assert r.time_to_safe_s is not None and 0.0 <= r.time_to_safe_s < 5.0
+    if name in RIDDEN_THROUGH:
+        assert r.time_to_safe_s is None  # nothing to stop: the run went on
+    else:
+        assert r.time_to_safe_s is not None and 0.0 <= r.time_to_safe_s < 5.0
     assert (tmp_path / name / "telemetry.csv").exists()
 
 
