@@ -31,7 +31,7 @@ COLUMNS: tuple[str, ...] = (
     "phase",
     "skipped",
     "sent_late_ms",
-    "stale_legs",  # legs with no fresh reading this tick (their meas_leg columns are nan)
+    "stale_legs",  # legs with no fresh reading this tick (their meas_leg columns are empty)
     *(f"cmd_stroke{i}_m" for i in LEGS),
     *(f"cmd_leg_speed{i}_m_s" for i in LEGS),
     *(f"force{i}_n" for i in LEGS),
