@@ -9,6 +9,9 @@ virtual bus, on the wall clock. Measures, never asserts.
   bus budget are run too (``beyond_bus_budget``) and marked;
 - master CPU per tick: CPU time of the master's threads (the cycle and canopen's
   receiver), not of the drives' thread;
+- the highest rate at which a ``_NO_STOP_SECONDS`` run ends with no stop, under the
+  first wave's rule (a stop at the first SYNC a node leaves unanswered:
+  ``tpdo_miss_cycles = 1``) and under the default ride-through policy, in one run;
 - lockstep speed: ticks per wall second of ``--clock sim``;
 - the worst-case bus load table (computed, see :mod:`hil.canmaster.busload`).
 """
@@ -31,6 +34,7 @@ from hil.geometry import Platform
 
 RATES_HZ = (100.0, 200.0, 300.0, 400.0, 500.0, 700.0, 1000.0, 1500.0, 2000.0)
 _SECONDS = 2.0
+_NO_STOP_SECONDS = 10.0
 _BITRATES = (125_000, 250_000, 500_000, 1_000_000)
 _TABLE_RATES = (50.0, 100.0, 250.0, 480.0, 500.0, 1000.0)
 
@@ -55,7 +59,7 @@ def _master_threads(b: CanBackend) -> list[threading.Thread]:
     return [th for th in threading.enumerate() if th.name.startswith(names)] if b.network else []
 
 
-def wall_rate(config: Config, platform: Platform, rate: float) -> dict[str, Any]:
+def wall_rate(config: Config, platform: Platform, rate: float, seconds: float = _SECONDS) -> dict[str, Any]:
     b = CanBackend(config, platform, BackendOptions({
         "channel": f"bench-{uuid.uuid4().hex[:8]}", "clock": "wall", "rate_hz": rate,
         "beyond_bus_budget": True, "start_stroke_m": [0.05] * 6}))
@@ -71,7 +75,7 @@ def wall_rate(config: Config, platform: Platform, rate: float) -> dict[str, Any]
         others = _master_threads(b)
         c0, o0 = time.thread_time(), _thread_cpu(others)
         start = time.perf_counter()
-        n = int(_SECONDS * rate)
+        n = int(seconds * rate)
         for k in range(n):
             deadline = start + k * period
             while time.perf_counter() < deadline:
@@ -98,7 +102,26 @@ def wall_rate(config: Config, platform: Platform, rate: float) -> dict[str, Any]
         "master_cpu_load": (cpu_main + cpu_other) / (ticks * period) if ticks else None,
         "tpdo_wait_max_ms": summary.get("tpdo_wait_max_ms"),
         "tpdo_wait_mean_ms": summary.get("tpdo_wait_mean_ms"),
+        "tpdo_missing": summary.get("tpdo_missing"), "tpdo_late": summary.get("tpdo_late"),
     }
+
+
+def no_stop_rates(config: Config, platform: Platform, seconds: float = _NO_STOP_SECONDS) -> dict[str, Any]:
+    """Up the rates until a run of ``seconds`` stops, under each policy (same run, same host)."""
+    policies = {"first_wave_stop_at_first_miss": config.replace("can", tpdo_miss_cycles=1),
+                "ride_through_default": config}
+    out: dict[str, Any] = {"seconds": seconds}
+    for name, cfg in policies.items():
+        runs, best = [], None
+        for rate in RATES_HZ:
+            r = wall_rate(cfg, platform, rate, seconds)
+            runs.append({k: r[k] for k in ("rate_hz", "ticks", "fault", "tpdo_missing", "tpdo_late",
+                                           "within_bus_budget")})
+            if r["fault"] is not None:
+                break
+            best = rate
+        out[name] = {"highest_rate_hz": best, "runs": runs}
+    return out
 
 
 def lockstep_speed(config: Config, platform: Platform, rate: float = 50.0, ticks: int = 500) -> float:
@@ -145,5 +168,9 @@ def run_bench(config: Config, platform: Platform) -> dict[str, Any]:
     low = runs[0] if runs else None
     if low is not None:
         out["master_cpu_per_tick_us_at_100hz"] = low["master_cpu_per_tick_us"]
+    ns = no_stop_rates(config, platform)
+    out["no_stop_rate_hz_first_wave"] = ns["first_wave_stop_at_first_miss"]["highest_rate_hz"]
+    out["no_stop_rate_hz_ride_through"] = ns["ride_through_default"]["highest_rate_hz"]
+    out["no_stop"] = ns
     out["lockstep_ticks_per_s"] = lockstep_speed(config, platform)
     return out
