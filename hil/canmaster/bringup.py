@@ -285,18 +285,25 @@ def _note(out: Configured, step: Step, how: str) -> None:
     out.warnings.append(f"node {out.node}: {step.key} ({step.what}) {how}: optional, skipped")
 
 
+def _refused(out: Configured, step: Step, exc: SdoRefused, what: str, absent_note: str | None) -> None:
+    """A step the drive refused: bring-up ends for a required one; an optional one is noted
+    (an absent one with ``absent_note``, or silently without)."""
+    if step.policy is Policy.REQUIRED:
+        raise _refuse(out.node, step, f"{what}: {exc}") from None
+    if exc.absent:
+        out.absent.append(step.key)
+        if absent_note is not None:
+            _note(out, step, absent_note)
+    else:
+        _note(out, step, f"{what}: {exc}")
+
+
 def _do_write(node: canopen.RemoteNode, step: Step, out: Configured) -> None:
     assert step.value is not None
     try:
         _download(node, step.index, step.sub, step.value, step.size, step.signed)
     except SdoRefused as exc:
-        if step.policy is Policy.REQUIRED:
-            raise _refuse(out.node, step, f"= {step.value} refused: {exc}") from None
-        if exc.absent:
-            out.absent.append(step.key)
-            _note(out, step, "not in this drive")
-        else:
-            _note(out, step, f"= {step.value} refused: {exc}")
+        _refused(out, step, exc, f"= {step.value} refused", "not in this drive")
         return
     if step.readback:
         shown = try_read(node, step.index, step.sub, step.size, step.signed)
@@ -316,12 +323,7 @@ def _do_invalidate(node: canopen.RemoteNode, step: Step, out: Configured) -> Non
         if not cob & od.PDO_INVALID:
             _download(node, step.index, 1, cob | od.PDO_INVALID, 4, False)
     except SdoRefused as exc:
-        if step.policy is Policy.REQUIRED:
-            raise _refuse(out.node, step, f"refused: {exc}") from None
-        if exc.absent:
-            out.absent.append(step.key)  # no such PDO: nothing to switch off
-        else:
-            _note(out, step, f"refused: {exc}")
+        _refused(out, step, exc, "refused", None)  # absent: no such PDO, nothing to switch off
         return
     out.done[step.key] = cob | od.PDO_INVALID
 

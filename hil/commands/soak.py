@@ -23,7 +23,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "the bus budget allows, ≤ 1 kHz)")
     p.add_argument("--wall-s", type=float, default=600.0, help="wall-clock seconds (spiral + feed)")
     p.add_argument("--wall-rate", type=float, default=50.0, help="rate of the wall-clock parts (Hz)")
-    p.add_argument("--only", metavar="A,B", help="parts: sim-can, sim-twin, wall-spiral, wall-follow")
+    p.add_argument("--hour-s", type=float, default=3600.0,
+                   help="wall-clock seconds of the follow part on feed-sim's circuit (default an hour)")
+    p.add_argument("--only", metavar="A,B",
+                   help="parts: sim-can, sim-twin, wall-spiral, wall-follow, wall-follow-hour")
     p.add_argument("--out", default="out/soak", help="output directory")
     p.add_argument("--table", nargs="+", metavar="SOAK_JSON",
                    help="run nothing: print the README's table from these soak.json files")
@@ -83,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
         print(soakreport.table(soakreport.load_parts(args.table)), end="")
         return EXIT_OK
     config, platform = config_and_platform(args)
-    for key in ("sim_s", "sim_rate", "wall_s", "wall_rate", "can_rate"):
+    for key in ("sim_s", "sim_rate", "wall_s", "wall_rate", "can_rate", "hour_s"):
         v = getattr(args, key)
         if key == "can_rate" and v is None:
             continue  # the bus budget's highest rate
@@ -99,7 +102,8 @@ def run(args: argparse.Namespace) -> int:
     out = output_dir(args.out)
     parts = plan_parts(config, platform, out, sim_s=args.sim_s, sim_rate_hz=args.sim_rate,
                        can_rate_hz=args.can_rate, wall_s=args.wall_s, wall_rate_hz=args.wall_rate,
-                       config_path=getattr(args, "config", None), rt_priority=args.rt_priority)
+                       config_path=getattr(args, "config", None), rt_priority=args.rt_priority,
+                       hour_s=args.hour_s)
     if args.only:
         wanted = {p.strip() for p in args.only.split(",")}
         unknown = wanted - {p.name for p in parts}

@@ -11,6 +11,8 @@ Parts (durations and rates are parameters; the defaults are the issue's):
   plant, stepped clock, for ``sim_s`` of simulated time at ``can_rate_hz`` (1 kHz
   is over the bus budget at 1 Mbit/s; the highest rate under 70 % is used).
 * ``sim-twin``: the same on the twin alone at ``sim_rate_hz`` (1 kHz).
+* ``wall-follow-hour``: ``hour_s`` (an hour) of ``follow`` on feed-sim's circuit, the
+  same chain as the two below: riding through an ordinary PC's hiccups for an hour.
 * ``wall-spiral`` and ``wall-follow``: ``wall_s`` of wall-clock time at 50 Hz, half
   the spiral, half a MAVLink feed with turbulence from the bundled sender, both on
   the drives with the twin. The drives and the twin run in a process of their own
@@ -270,6 +272,7 @@ def plan_parts(
     wall_rate_hz: float,
     config_path: str | None = None,
     rt_priority: int = 0,
+    hour_s: float = 3600.0,
 ) -> list[Part]:
     from trajectories import library
 
@@ -310,8 +313,10 @@ def plan_parts(
         else:
             port = free_udp_port()
             master = ["follow", f"udpin:127.0.0.1:{port}", "--duration", f"{seconds:g}"]
+            # The hour follows feed-sim's whole circuit (take-off, climb, turns, turbulence).
+            profile = "circuit" if name == "wall-follow-hour" else "turns"
             sender = [sys.executable, "-m", "hil.cli", "feed-sim", f"udpout:127.0.0.1:{port}",
-                      "--profile", "turns", "--duration", f"{seconds + 60:g}"]
+                      "--profile", profile, "--duration", f"{seconds + 60:g}"]
         def remake(left_s: float, k: int) -> Part:
             return wall_part(name, left_s, k)
 
@@ -334,6 +339,7 @@ def plan_parts(
 
     parts.append(wall_part("wall-spiral", half))
     parts.append(wall_part("wall-follow", half))
+    parts.append(wall_part("wall-follow-hour", hour_s))
     return parts
 
 

@@ -116,33 +116,31 @@ def _check_completed(s: dict[str, Any], out: Path, code: int, err: str, hiccups:
     assert s["max_err_mm"] < 2.5, s["max_err_by_phase"]
 
 
+def _in_one_process(tmp_path: Path, hold_s: float,
+                    every_s: float = 1.5) -> tuple[int, dict[str, Any], str, int]:
+    seq = tmp_path / "ride.toml"
+    seq.write_text(SEQ)
+    out = tmp_path / "run"
+    proc = subprocess.Popen(_cli("run", str(seq), "--backend", "can", "--clock", "wall", "--out", str(out),
+                                 "--quiet", "--channel", f"ride-{os.getpid()}-{tmp_path.name}"),
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    with Hiccups(proc.pid, hold_s, every_s=every_s) as h:
+        _, err = proc.communicate(timeout=120)
+    return proc.returncode, _summary(out), err, h.count
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("hold_ms", [10, 20, 40, 60])
 def test_master_and_drives_in_one_process_held(tmp_path: Path, hold_ms: int) -> None:
-    seq = tmp_path / "ride.toml"
-    seq.write_text(SEQ)
-    out = tmp_path / "run"
-    proc = subprocess.Popen(_cli("run", str(seq), "--backend", "can", "--clock", "wall", "--out", str(out),
-                                 "--quiet", "--channel", f"ride-{os.getpid()}-{hold_ms}"),
-                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    with Hiccups(proc.pid, hold_ms / 1000.0) as h:
-        _, err = proc.communicate(timeout=120)
-    _check_completed(_summary(out), out, proc.returncode, err, h.count)
+    code, s, err, count = _in_one_process(tmp_path, hold_ms / 1000.0)
+    _check_completed(s, tmp_path / "run", code, err, count)
 
 
 def test_master_held_past_the_bound_returns_home(tmp_path: Path) -> None:
-    seq = tmp_path / "ride.toml"
-    seq.write_text(SEQ)
-    out = tmp_path / "run"
-    proc = subprocess.Popen(_cli("run", str(seq), "--backend", "can", "--clock", "wall", "--out", str(out),
-                                 "--quiet", "--channel", f"ride-{os.getpid()}-long"),
-                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    with Hiccups(proc.pid, 0.15, every_s=100.0):
-        _, err = proc.communicate(timeout=120)
-    s = _summary(out)
+    code, s, err, _ = _in_one_process(tmp_path, 0.15, every_s=100.0)
     # The drives held the last setpoint (their RPDO time-out is 100 ms of silence: they may
     # also have stopped by themselves); either way a safe stop, nothing outside.
-    assert proc.returncode == EXIT_FAULT, err[-2000:]
+    assert code == EXIT_FAULT, err[-2000:]
     assert s["limit_violations"] == 0
     assert s["stopped_by"] == "stall" or "0x8250" in " ".join(s["faults"]), s["faults"]
 

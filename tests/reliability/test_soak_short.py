@@ -18,8 +18,9 @@ def test_short_soak_through_the_whole_chain(tmp_path: Path) -> None:
     config = load_config()
     platform = Platform.from_config(config)
     parts = plan_parts(config, platform, tmp_path, sim_s=4.0, sim_rate_hz=1000.0,
-                       can_rate_hz=None, wall_s=8.0, wall_rate_hz=50.0)
-    assert [p.name for p in parts] == ["sim-can", "sim-twin", "wall-spiral", "wall-follow"]
+                       can_rate_hz=None, wall_s=8.0, wall_rate_hz=50.0, hour_s=5.0)
+    assert [p.name for p in parts] == ["sim-can", "sim-twin", "wall-spiral", "wall-follow",
+                                       "wall-follow-hour"]
     # As make soak runs them: a wall-clock part stopped by a host stall (the probe saw it) counts
     # as the stop it is, and its time left is run again (here too short to bother).
     results = [run_wall_part(p, 240.0) if p.remake is not None else run_part(p, 240.0) for p in parts]
@@ -29,7 +30,7 @@ def test_short_soak_through_the_whole_chain(tmp_path: Path) -> None:
         assert r["limit_violations"] == 0 and r["guard_refusals"] == 0, r
         assert r["rss_peak_mb"] > 0
     # every setpoint the run sent is on the wire once, in its own cycle
-    for name in ("sim-can", "wall-spiral", "wall-follow"):
+    for name in ("sim-can", "wall-spiral", "wall-follow", "wall-follow-hour"):
         wire = by[name]["wire"]
         assert wire["ok"], (name, wire)
         assert wire["matched"] == by[name]["ticks"] > 0
@@ -37,7 +38,7 @@ def test_short_soak_through_the_whole_chain(tmp_path: Path) -> None:
     assert by["wall-follow"]["backend"] == "can"
     # The wall-clock parts' drives and twin ran in a process of their own, as real drives do
     # (where a private network namespace can be made), and ended without a fault.
-    for name in ("wall-spiral", "wall-follow"):
+    for name in ("wall-spiral", "wall-follow", "wall-follow-hour"):
         r = by[name]
         if netns.problem() is None:
             assert r["drives"].startswith("own process"), r["drives"]
