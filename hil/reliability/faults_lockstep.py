@@ -200,7 +200,8 @@ def sc_tpdo_delayed(config: Config, platform: Platform, out: Path) -> Result:
     res = Result("tpdo-delayed", f"node 2's TPDO1 {delay * 1000:.0f} ms after each SYNC from t = 3 s "
                  f"(the master waits {deadline * 1000:.0f} ms; the next SYNC is at "
                  f"{period * 1000:.0f} ms; wall clock)",
-                 "late answers are data: counted late, leg 2 stale for its tick; no stop, exit 0")
+                 "late answers are data, counted late (the master waits out the period for a "
+                 "straggler stamped past its wait); no stop, exit 0")
 
     def arm(ls: Lockstep) -> None:
         assert ls.tap is not None
