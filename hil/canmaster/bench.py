@@ -108,6 +108,7 @@ def wall_rate(config: Config, platform: Platform, rate: float, seconds: float = 
 
 def no_stop_rates(config: Config, platform: Platform, seconds: float = _NO_STOP_SECONDS) -> dict[str, Any]:
     """Up the rates until a run of ``seconds`` stops, under each policy (same run, same host)."""
+    # The first wave stopped at the first late TPDO too; here a late one is data under both.
     policies = {"first_wave_stop_at_first_miss": config.replace("can", tpdo_miss_cycles=1),
                 "ride_through_default": config}
     out: dict[str, Any] = {"seconds": seconds}

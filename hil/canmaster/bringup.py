@@ -56,10 +56,20 @@ def leg_plan(config: Config, leg: int, period_s: float) -> LegPlan:
         consumer_ms=max(1, round(1000 * c.heartbeat_timeout_s)),
         following_window_m=c.following_error_window_m,
         following_timeout_ms=max(0, round(1000 * c.following_error_timeout_s)),
-        rpdo_timeout_ms=round(1000 * c.rpdo_timeout_periods * period_s),
+        rpdo_timeout_ms=rpdo_timeout_ms(config, period_s),
         quick_stop_deceleration_m_s2=c.quick_stop_deceleration_m_s2,
         pulse_min_us=round(pwm.min_pulse_us), pulse_max_us=round(pwm.max_pulse_us),
         lead_m=act.lead_m, **extra)
+
+
+def rpdo_timeout_ms(config: Config, period_s: float) -> int:
+    """The drive's RPDO time-out: ``rpdo_timeout_periods`` periods, but never shorter than the
+    stall the master itself rides through (``[scheduler] max_stall_s``): at 400 Hz five periods
+    are 12.5 ms, less than an ordinary PC's hiccup. 0 = not set."""
+    periods = config.can.rpdo_timeout_periods
+    if periods <= 0:
+        return 0
+    return round(1000 * max(periods * period_s, config.scheduler.max_stall_s))
 
 
 # -- raw SDO ------------------------------------------------------------------------------

@@ -226,3 +226,15 @@ def test_error_frames_are_classified() -> None:
     e.add(can.Message(is_error_frame=True, arbitration_id=0x040 | 0x004))
     assert e.total == 2 and e.no_ack
     assert e.as_dict() == {"total": 2, "classes": {"bus_off": 1, "controller": 1, "no_ack": 1}}
+
+
+@pytest.mark.parametrize(("rate_hz", "periods", "want_ms"), [
+    (50.0, 5.0, 100), (10.0, 5.0, 500), (400.0, 5.0, 100),  # never under max_stall_s (0.1 s)
+    (1000.0, 200.0, 200), (50.0, 0.0, 0),
+])
+def test_the_drives_rpdo_timeout_waits_out_what_the_master_rides_through(
+        rate_hz: float, periods: float, want_ms: int) -> None:
+    from hil.canmaster.bringup import rpdo_timeout_ms
+
+    cfg = Config().replace("can", rpdo_timeout_periods=periods)
+    assert rpdo_timeout_ms(cfg, 1.0 / rate_hz) == want_ms
