@@ -63,13 +63,15 @@ def leg_plan(config: Config, leg: int, period_s: float) -> LegPlan:
 
 
 def rpdo_timeout_ms(config: Config, period_s: float) -> int:
-    """The drive's RPDO time-out: ``rpdo_timeout_periods`` periods, but never shorter than the
-    stall the master itself rides through (``[scheduler] max_stall_s``): at 400 Hz five periods
-    are 12.5 ms, less than an ordinary PC's hiccup. 0 = not set."""
+    """The drive's RPDO time-out: ``rpdo_timeout_periods`` periods, but never shorter than twice
+    the stall the master itself rides through (``[scheduler] max_stall_s``): at 400 Hz five
+    periods are 12.5 ms, less than an ordinary PC's hiccup, and a master held just past
+    ``max_stall_s`` returns the legs home, which the drives must still be there for (a soak on
+    a busy host saw them time out first at 100 ms). 0 = not set."""
     periods = config.can.rpdo_timeout_periods
     if periods <= 0:
         return 0
-    return round(1000 * max(periods * period_s, config.scheduler.max_stall_s))
+    return round(1000 * max(periods * period_s, 2.0 * config.scheduler.max_stall_s))
 
 
 # -- raw SDO ------------------------------------------------------------------------------

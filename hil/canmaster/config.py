@@ -75,7 +75,7 @@ class CanConfig:
     ramp_in_s: float = 0.1
     drive: tuple[DriveEntry, ...] = ()  # empty: this project's own drives (1 count = 1 um)
     state_timeout_s: float = 5.0  # per CiA 402 state or mode change (brake release, commutation)
-    rpdo_timeout_periods: float = 5.0  # the drive's RPDO time-out (0x1400:5), >= max_stall_s; 0 = off
+    rpdo_timeout_periods: float = 5.0  # the drive's RPDO time-out (0x1400:5), >= 2 max_stall_s; 0 = off
     quick_stop_deceleration_m_s2: float = 2.0  # 0x6085: a leg at 0.1 m/s stops in 50 ms
     accept_unguarded_drives: bool = False  # a drive that cannot stop by itself if the master is lost
     # How far a leg's reading runs behind its command, beyond the tick itself: the drive's

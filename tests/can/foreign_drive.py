@@ -790,6 +790,21 @@ class ForeignDrive:
                 self.counters.heartbeat_timeouts += 1
                 self._communication_error(EMCY_HEARTBEAT, bytes([node]), now)
 
+    def timeout_due(self, now: float) -> bool:
+        """Whether a heartbeat-consumer or RPDO time-out would be judged now."""
+        with self._lock:
+            for monitor in self._hb_monitors.values():
+                if monitor.last_seen is not None and now - monitor.last_seen > monitor.time_s:
+                    return True
+            if self.nmt_state != NMT_OPERATIONAL:
+                return False
+            for n, runtime in self._rpdo.items():
+                timeout_ms = self.value(_comm_index("rpdo", n), 5, default=0)
+                if timeout_ms and runtime.last_received is not None \
+                        and now - runtime.last_received > timeout_ms / 1000.0:
+                    return True
+        return False
+
     def _check_rpdo_timeouts(self, now: float) -> None:
         if self.nmt_state != NMT_OPERATIONAL:
             return
@@ -1219,6 +1234,7 @@ class ForeignDrives:
         self._thread: threading.Thread | None = None
         self.started_at: float | None = None
         self.late_ticks = 0
+        self.drained = 0  # frames handed over by the tick thread before a time-out check
 
     def __enter__(self) -> ForeignDrives:
         return self.start()
@@ -1267,10 +1283,32 @@ class ForeignDrives:
         self.network.unsubscribe(0x080, self._on_sync)
         self.network.disconnect()
 
+    def drain(self) -> int:
+        """Hand over the frames already waiting on the bus, in this thread: a drive's CAN
+        interrupt would have taken them; a receiver thread starved by the host has not yet.
+        Called before a time-out is judged, so silence means the master's, not this host's."""
+        bus = self.network.bus
+        n = 0
+        while bus is not None and n < 512:
+            try:
+                msg = bus.recv(timeout=0)
+            except Exception:  # the bus went away meanwhile: nothing to hand over
+                return n
+            if msg is None:
+                break
+            self.network.notify(msg.arbitration_id, msg.data, msg.timestamp)
+            n += 1
+        self.drained += n
+        return n
+
     def _run(self) -> None:
         next_at = self._clock()
         while not self._stop.is_set():
             now = self._clock()
+            if any(d.timeout_due(now) for d in self.drives):
+                with self.lock:
+                    self.drain()
+                now = self._clock()
             with self.lock:
                 for d in self.drives:
                     try:
@@ -1317,6 +1355,6 @@ class ForeignDrives:
             return {
                 "interface": self.interface, "channel": self.channel, "tick_s": self.tick_s,
                 "uptime_s": None if self.started_at is None else self._clock() - self.started_at,
-                "late_ticks": self.late_ticks,
+                "late_ticks": self.late_ticks, "drained": self.drained,
                 "drives": {str(d.initial_node_id): d.report() for d in self.drives},
             }

@@ -142,7 +142,7 @@ def test_values_are_in_the_drive_units(tmp_path: Path) -> None:
     assert by_key[(od.HOMING_SPEEDS, 1)] == round(0.01 * 819200)
     assert by_key[(od.QUICK_STOP_DECELERATION, 0)] == round(2.0 * 819200)
     assert by_key[(od.MODES_OF_OPERATION, 0)] == od.MODE_HOMING
-    assert by_key[(od.RPDO1_COMM, 5)] == 100  # 5 periods at 50 Hz
+    assert by_key[(od.RPDO1_COMM, 5)] == 200  # 5 periods at 50 Hz, at least 2 x max_stall_s
     assert by_key[(od.ABORT_CONNECTION, 0)] == 3
 
 
@@ -229,8 +229,8 @@ def test_error_frames_are_classified() -> None:
 
 
 @pytest.mark.parametrize(("rate_hz", "periods", "want_ms"), [
-    (50.0, 5.0, 100), (10.0, 5.0, 500), (400.0, 5.0, 100),  # never under max_stall_s (0.1 s)
-    (1000.0, 200.0, 200), (50.0, 0.0, 0),
+    (50.0, 5.0, 200), (10.0, 5.0, 500), (400.0, 5.0, 200),  # never under 2 x max_stall_s (0.1 s)
+    (50.0, 20.0, 400), (50.0, 0.0, 0),
 ])
 def test_the_drives_rpdo_timeout_waits_out_what_the_master_rides_through(
         rate_hz: float, periods: float, want_ms: int) -> None:

@@ -205,10 +205,9 @@ def test_master_gone_the_drives_stop_by_themselves(backend_factory: Callable[...
         group.step(0.001)
         steps += 1
         assert steps < 1000, [d.state for d in group.drives.values()]
-    # The RPDO time-out the master set at bring-up (5 periods = 100 ms after the last RPDO, one
-    # period of which the ramp's last cycle already stepped) comes before the heartbeat
-    # consumer's 350 ms.
-    assert 70 <= steps <= 110
+    # The RPDO time-out the master set at bring-up (200 ms after the last RPDO, one period of
+    # which the ramp's last cycle already stepped) comes before the heartbeat consumer's 350 ms.
+    assert 170 <= steps <= 210
     stopped = group.plant.positions_m()
     for _ in range(500):
         group.step(0.001)

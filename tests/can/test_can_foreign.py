@@ -147,7 +147,7 @@ def test_foreign_drives_come_up_in_their_own_units(
         assert d.value(0x1800, 1) == 0x180 + n and d.value(0x1800, 3) == 0 and d.value(0x1800, 5) == 0
         assert d.value(0x1801, 1) & 0x80000000
         # 6: its own safety net, written and read back.
-        assert d.value(0x6007) == 3 and d.value(0x1029, 1) == 0 and d.value(0x1400, 5) == 100
+        assert d.value(0x6007) == 3 and d.value(0x1029, 1) == 0 and d.value(0x1400, 5) == 200
         assert ((0x1016, 1, ((127 << 16) | 350).to_bytes(4, "little")) in d.sdo_writes
                 and d.value(0x1016, 1) == 0)  # consumer on for the run, off after a clean one
         assert d.value(0x1006) == 20000

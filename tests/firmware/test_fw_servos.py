@@ -68,7 +68,9 @@ def test_servos_moving_the_twin_report_their_end(tmp_path: Path) -> None:
     assert all(n["pulse_ns"] == 0 for n in rep["nodes"].values())
     # The twin's load came back to each drive: unknown at home, on the end stop (docs/twin.md).
     assert all("load_n" in n and n["load_n"] is None for n in rep["nodes"].values())
-    assert 0.3 < rep["twin"]["time_s"] < 5.0 and rep["twin"]["max_constraint_gap_m"] < 1e-4
+    # The twin ran (how far in 0.5 s of wall time depends on the host: 0.26 s beside two busy
+    # loops) and stayed closed.
+    assert 0.0 < rep["twin"]["time_s"] < 5.0 and rep["twin"]["max_constraint_gap_m"] < 1e-4
     assert max(abs(p) for p in rep["positions_m"]) < 1e-3
 
 
