@@ -74,6 +74,11 @@ def kill(out_dir: str) -> int:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     report = out / "drives.json"
+    telemetry = out / "telemetry.csv"
+    # A previous run's files in the same folder would be read as this one's: its telemetry as
+    # motion already under way (the master killed before it enabled), its report as the result.
+    for old in (report, telemetry):
+        old.unlink(missing_ok=True)
     peer = subprocess.Popen([sys.executable, "-m", "hil.reliability.killpeer", "drives", str(report), "14"],
                             env=_env())
     time.sleep(1.0)  # the drives' socket must be open before the master's first NMT
@@ -82,7 +87,6 @@ def kill(out_dir: str) -> int:
         _cli("run", "test2", "--backend", "can", "--interface", "udp_multicast", "--channel", GROUP,
              "--drives", "external", "--clock", "wall", "--out", str(out), "--quiet"),
         env=_env(), stdout=subprocess.DEVNULL, stderr=err)
-    telemetry = out / "telemetry.csv"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and master.poll() is None:
         if telemetry.exists() and telemetry.read_bytes().count(b"\n") > _MOTION_ROWS:
