@@ -404,7 +404,10 @@ class CanBackend(Backend):
         self._ramping = True
         self._state = "enabled"
         self._twin_snapshot("start")
-        return self._feedback(self._t_s)
+        # The legs are held still here: a node that missed the hold's last SYNC is where its
+        # answer one tick before said (the run's start pose needs all six; a stale leg at
+        # enable, seen beside two busy loops in the emulated vcan VM, gave "no pose").
+        return self._feedback(self._t_s, held=True)
 
     def _home_and_switch(self, cycle: Cycle, pace: power.Pace) -> None:
         """CiA 402 homing of the drives that need it (the others held where they are), then
@@ -498,14 +501,15 @@ class CanBackend(Backend):
     def read(self) -> Feedback:
         return self._feedback(self._t_s)
 
-    def _feedback(self, t_s: float) -> Feedback:
+    def _feedback(self, t_s: float, *, held: bool = False) -> Feedback:
         cycle = self._need_cycle()
         # A leg whose drive did not answer this SYNC has no fresh reading: NaN, never the old one
         # as if it were new (FK and the tracking error skip the tick; telemetry counts it).
+        stale = set() if held else cycle.stale
         strokes = tuple(self.stroke_of(n, cycle.last[n].position_counts)
-                        if n in cycle.last and n not in cycle.stale else math.nan for n in self.ids)
+                        if n in cycle.last and n not in stale else math.nan for n in self.ids)
         extra: dict[str, float] = {"tpdo_wait_max_ms": 1000.0 * cycle.stats.wait_max_s,
-                                   "stale_legs": float(len(cycle.stale))}
+                                   "stale_legs": float(len(stale))}
         forces: tuple[float | None, ...] | None = None
         pose: tuple[float, ...] | None = None
         reading = getattr(self.plant, "reading", None)

@@ -273,3 +273,25 @@ def test_fault_through_the_run_loop(config: Config, platform: Platform, channel:
     assert s["backend_summary"]["fault"]["node"] == 3
     assert any("quick stop of all drives" in e for e in s["backend_summary"]["events"])
     assert s["exit_code"] == EXIT_FAULT and s["ticks"] > 0
+
+
+def test_a_drive_missing_the_last_sync_of_enable_still_gives_a_start_pose(
+        backend_factory: Callable[..., CanBackend]) -> None:
+    # The legs are held still at enable: one node's missing last answer leaves its answer a tick
+    # before as its position, so the run has a start pose (it had none: "FK did not converge").
+    box, wrap = _lossy()
+    b = backend_factory(start_stroke_m=START, drive_bus_wrap=wrap)
+    b.connect()
+    # Drop node 2's TPDO from the 8th on: the last of the 3 transitions and 5 hold cycles.
+    count = [0]
+
+    def eighth(m: can.Message) -> bool:
+        if m.arbitration_id != 0x182:
+            return False
+        count[0] += 1
+        return count[0] == 8
+
+    box[0].drop = eighth
+    fb = b.enable()
+    assert b.cycle is not None and b.cycle.stale == {2}
+    assert fb.stroke_m == pytest.approx(START, abs=1e-5) and fb.extra["stale_legs"] == 0
