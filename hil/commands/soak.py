@@ -29,7 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="parts: sim-can, sim-twin, wall-spiral, wall-follow, wall-follow-hour")
     p.add_argument("--out", default="out/soak", help="output directory")
     p.add_argument("--table", nargs="+", metavar="SOAK_JSON",
-                   help="run nothing: print the README's table from these soak.json files")
+                   help="run nothing: print the soak table (docs/results.md) from these soak.json files")
     p.add_argument("--rt-priority", type=int, default=50, metavar="N",
                    help="wall-clock parts: the master at SCHED_FIFO N, the drives at N+1, where "
                         "permitted (default 50; 0: normal scheduling)")

@@ -1,4 +1,4 @@
-"""The soak's table, as the README shows it: one row per part, from ``soak.json``.
+"""The soak's table, as docs/results.md shows it: one row per part, from ``soak.json``.
 
 ``stewart-hil soak`` writes ``soak.md`` beside ``soak.json``; ``stewart-hil soak --table
 FILE...`` prints one table from several runs (parts run apart with ``--only``). Every cell

@@ -56,7 +56,7 @@ def test_short_soak_through_the_whole_chain(tmp_path: Path) -> None:
         else:
             assert r["drives"].startswith("in the master's process"), r["drives"]
     assert soak_ok(results)
-    # The README's table comes from these same results, a row per part, every one passed.
+    # The soak table (docs/results.md) comes from these same results, a row per part, every one passed.
     rows = soakreport.table(results).splitlines()[2:]
     assert [r.split(" | ")[0].lstrip("| ") for r in rows] == [p.name for p in parts]
     assert all(r.split(" | ")[-1].startswith("passed") for r in rows)
