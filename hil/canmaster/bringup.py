@@ -163,7 +163,7 @@ def wait_for_bootup(network: MasterNetwork, cycle: Cycle, timeout_s: float) -> N
         cycle.wait_for(lambda: all(cycle.bootups[n] > 0 for n in cycle.ids), min(left, _BOOTUP_RESEND_S))
 
 
-_SDO_UPLOAD_DEVICE_TYPE = bytes([0x40, 0x00, 0x10, 0x00, 0, 0, 0, 0])
+SDO_UPLOAD_DEVICE_TYPE = bytes([0x40, 0x00, 0x10, 0x00, 0, 0, 0, 0])
 
 
 def sdo_sweep(network: MasterNetwork, ids: list[int], wait_s: float) -> set[int]:
@@ -181,7 +181,7 @@ def sdo_sweep(network: MasterNetwork, ids: list[int], wait_s: float) -> set[int]
         network.subscribe(od.COB_SDO_TX + n, on_answer)
     try:
         for n in ids:
-            network.send_message(od.COB_SDO_RX + n, _SDO_UPLOAD_DEVICE_TYPE)
+            network.send_message(od.COB_SDO_RX + n, SDO_UPLOAD_DEVICE_TYPE)
             time.sleep(0.0005)  # 127 frames at once would overrun small adapters' queues
         time.sleep(wait_s)
     finally:
@@ -244,12 +244,8 @@ class Configured:
     node: int
     identity: Identity
     done: dict[str, int] = field(default_factory=dict)  # "0xIIII:S" -> value written (or read)
-    absent: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     actual_counts: int = 0
-
-    def has(self, index: int, sub: int) -> bool:
-        return f"0x{index:04X}:{sub}" in self.done
 
     @property
     def guarded(self) -> list[str]:
@@ -303,7 +299,6 @@ def _refused(out: Configured, step: Step, exc: SdoRefused, what: str, absent_not
     if step.policy is Policy.REQUIRED:
         raise _refuse(out.node, step, f"{what}: {exc}") from None
     if exc.absent:
-        out.absent.append(step.key)
         if absent_note is not None:
             _note(out, step, absent_note)
     else:
@@ -348,7 +343,6 @@ def _do_interpolation(node: canopen.RemoteNode, step: Step, out: Configured) -> 
         _download(node, od.INTERPOLATION_PERIOD, 1, value, 1, False)
     except SdoRefused as exc:
         if exc.absent:
-            out.absent.append(step.key)
             _note(out, step, "not in this drive (it takes the period from the SYNCs)")
         else:
             _note(out, step, f"value {value} refused: {exc}")

@@ -95,7 +95,3 @@ def parse_heartbeat(data: bytes) -> int:
         raise ValueError(f"a heartbeat carries 1 byte, got {len(data)}")
     return data[0] & 0x7F
 
-
-def counts(stroke_m: float, counts_per_m: int = 1_000_000) -> int:
-    """Stroke in metres to drive counts (1 count = 1 um), rounded to the nearest."""
-    return round(stroke_m * counts_per_m)

@@ -234,7 +234,3 @@ def configuration_steps(p: LegPlan, identity: Identity) -> list[Step]:
                     readback=True))
     return steps
 
-
-def safety_objects() -> tuple[tuple[int, int], ...]:
-    """What lets a drive stop by itself when the master is lost: any one of them."""
-    return ((od.HB_CONSUMER, 1), (od.ABORT_CONNECTION, 0), (od.RPDO1_COMM, 5))

@@ -27,8 +27,6 @@ from hil.canmaster.plan import Identity, Kind, Policy, Step, configuration_steps
 from hil.config import Config
 from hil.errors import BackendError
 
-_SDO_UPLOAD_0x1000 = bytes([0x40, 0x00, 0x10, 0x00, 0, 0, 0, 0])
-
 
 @dataclass
 class Found:
@@ -103,7 +101,7 @@ def scan(settings: BusSettings, *, ids: range = range(1, 128), listen_s: float =
             net.subscribe(od.COB_SDO_TX + n, on_sdo)
         time.sleep(listen_s)
         for n in ids:
-            net.send_message(od.COB_SDO_RX + n, _SDO_UPLOAD_0x1000)
+            net.send_message(od.COB_SDO_RX + n, bringup.SDO_UPLOAD_DEVICE_TYPE)
             time.sleep(0.0005)  # a burst of 127 frames would overrun small adapters' queues
         time.sleep(sdo_wait_s)
         for n in range(1, 128):

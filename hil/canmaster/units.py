@@ -15,10 +15,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-INT32_MIN = -(2**31)
-INT32_MAX = 2**31 - 1
-UINT32_MAX = 2**32 - 1
-
 
 @dataclass(frozen=True)
 class LegUnits:
@@ -45,10 +41,6 @@ class LegUnits:
         """The counts of a stroke interval, low first (polarity -1 swaps the ends)."""
         a, b = self.counts(lo_m), self.counts(hi_m)
         return (a, b) if a <= b else (b, a)
-
-    def fits_int32(self, lo_m: float, hi_m: float) -> bool:
-        lo, hi = self.span(lo_m, hi_m)
-        return lo >= INT32_MIN and hi <= INT32_MAX
 
     # -- magnitudes (no sign, no offset) ------------------------------------------------
     def distance(self, metres: float) -> int:
