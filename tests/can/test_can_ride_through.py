@@ -106,13 +106,18 @@ def _measured_speed_m_s(out: Path, span: int = 5) -> float:
     return fast
 
 
-def _check_completed(s: dict[str, Any], out: Path, code: int, err: str, hiccups: int) -> None:
+def _check_completed(s: dict[str, Any], out: Path, code: int, err: str, hiccups: int,
+                     drives_held_s: float = 0.0) -> None:
     assert code == EXIT_OK, (err[-2000:], s["faults"], s["backend_summary"]["events"])
     assert hiccups >= 2
     assert s["faults"] == [] and s["limit_violations"] == 0 and s["guard_refusals"] == 0
     # No leg over its speed across the resumes: commanded, and measured by the readings' times.
     assert s["peak_leg_speed_m_s"] <= 0.09 + 1e-9
-    assert _measured_speed_m_s(out) <= 0.100 * 1.08
+    # A reading is stamped with its SYNC's time, known to ~6 ms on a busy host. A drives'
+    # process held for h answers that SYNC up to h late, with the leg where it is by then:
+    # over a span of T the speed reads up to (1 + (h + 6 ms) / T) times too high.
+    span_s = 5 * 0.02
+    assert _measured_speed_m_s(out) <= 0.100 * (1.0 + (drives_held_s + 0.008) / span_s)
     # Tracking back within its bound: one tick of leg travel past the latency alignment.
     assert s["max_err_mm"] < 2.5, s["max_err_by_phase"]
 
@@ -180,7 +185,8 @@ def _netns_run(tmp_path: Path, target: str, hold_s: float, every_s: float = 1.5,
                                                  ("drives", 40)])
 def test_udp_multicast_master_or_drives_held(tmp_path: Path, target: str, hold_ms: int) -> None:
     code, s, err, count = _netns_run(tmp_path, target, hold_ms / 1000.0)
-    _check_completed(s, tmp_path / "run", code, err, count)
+    _check_completed(s, tmp_path / "run", code, err, count,
+                     drives_held_s=hold_ms / 1000.0 if target == "drives" else 0.0)
     if target == "drives" and hold_ms >= 40:
         # The master saw the drives go quiet for two SYNCs at least and went on: stale ticks.
         b = s["backend_summary"]
