@@ -35,8 +35,9 @@ install: $(STAMP) $(DRIVE_STAMP)
 sysdeps:
 	@./scripts/sysdeps.sh
 
-# The host library needs only the C compiler; the fuzzer's clang and the Cortex-M cross
-# compiler are for the firmware's tests (firmware-test), so the demo never waits on them.
+# The host library needs only the C compiler; the fuzzer's clang, the Cortex-M cross
+# compiler, QEMU (the core run on an emulated Cortex-M4) and cppcheck are for the
+# firmware's tests (firmware-test), so the demo never waits on them.
 firmware:
 ifneq ($(FIRMWARE),)
 	$(MAKE) -C firmware_proto host
@@ -47,7 +48,7 @@ demo: install firmware
 
 firmware-test: sysdeps
 ifneq ($(FIRMWARE),)
-	$(MAKE) -C firmware_proto host test cross fuzz-short
+	$(MAKE) -C firmware_proto host test cross fuzz-short target cppcheck
 endif
 
 lint: install

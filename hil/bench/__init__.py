@@ -16,4 +16,5 @@ SECTIONS: dict[str, str] = {
     "gc": "hil.bench.gc",
     "mavlink": "hil.mavlink.bench",
     "legs": "hil.mavlink.benchlegs",
+    "firmware": "firmware_proto.target.bench",
 }

@@ -269,7 +269,7 @@ uint32_t od_read(drive *d, uint16_t index, uint8_t sub, uint8_t out[4], uint8_t 
     uint32_t raw = (uint32_t)(od_get(d, e) & 0xFFFFFFFF);
     *len = od_size(e);
     for (uint8_t i = 0; i < 4; i++) {
-        out[i] = i < *len ? (uint8_t)(raw >> (8u * i)) : 0u;
+        out[i] = (uint8_t)(i < *len ? raw >> (8u * i) : 0u);
     }
     return 0;
 }
