@@ -118,8 +118,10 @@ def _check_completed(s: dict[str, Any], out: Path, code: int, err: str, hiccups:
     # over a span of T the speed reads up to (1 + (h + 6 ms) / T) times too high.
     span_s = 5 * 0.02
     assert _measured_speed_m_s(out) <= 0.100 * (1.0 + (drives_held_s + 0.008) / span_s)
-    # Tracking back within its bound: one tick of leg travel past the latency alignment.
-    assert s["max_err_mm"] < 2.5, s["max_err_by_phase"]
+    # Tracking within its bound: one tick of leg travel past the latency alignment; and for a
+    # held drives' process the same lateness as above: a SYNC answered h late shows the leg
+    # where it is h later, up to the planner's leg speed times h ahead of the aligned command.
+    assert s["max_err_mm"] < 2.5 + 1000.0 * 0.09 * drives_held_s, s["max_err_by_phase"]
 
 
 def _in_one_process(tmp_path: Path, hold_s: float,
@@ -180,11 +182,19 @@ def _netns_run(tmp_path: Path, target: str, hold_s: float, every_s: float = 1.5,
     return proc.returncode, _summary(out), err, h.count
 
 
+# A drives' process held for 60 ms (3 periods) sits on the default bound of 3 unanswered SYNCs:
+# it stops the run when the hold begins between a SYNC and its answer (docs/can.md), so that
+# case runs with one SYNC more, as docs/can.md tells users of virtual drives beside a game.
+MISS_4 = "[can]\ntpdo_miss_cycles = 4\n"
+
+
 @pytest.mark.netns
-@pytest.mark.parametrize(("target", "hold_ms"), [("master", 20), ("master", 60), ("drives", 20),
-                                                 ("drives", 40)])
+@pytest.mark.parametrize(("target", "hold_ms"), [("master", 10), ("master", 20), ("master", 60),
+                                                 ("drives", 10), ("drives", 20), ("drives", 40),
+                                                 ("drives", 60)])
 def test_udp_multicast_master_or_drives_held(tmp_path: Path, target: str, hold_ms: int) -> None:
-    code, s, err, count = _netns_run(tmp_path, target, hold_ms / 1000.0)
+    config = MISS_4 if (target, hold_ms) == ("drives", 60) else ""
+    code, s, err, count = _netns_run(tmp_path, target, hold_ms / 1000.0, config=config)
     _check_completed(s, tmp_path / "run", code, err, count,
                      drives_held_s=hold_ms / 1000.0 if target == "drives" else 0.0)
     if target == "drives" and hold_ms >= 40:
