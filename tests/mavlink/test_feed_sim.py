@@ -447,7 +447,7 @@ def test_a_stop_is_seen_within_a_slice_whatever_the_rate() -> None:
         asked.append(dt)
         now[0] += dt
 
-    report = publish(Quiet(), Flight(PROFILES["turns"]), rate_hz=2.0, duration_s=None,  # type: ignore[arg-type]
+    report = publish(Quiet(), Flight(PROFILES["turns"]), rate_hz=2.0, duration_s=None,
                      clock=lambda: now[0], sleep=sleep,
                      stop=lambda: "SIGINT" if now[0] >= 0.75 else None)
     assert report.stopped_by == "SIGINT" and report.samples == 2  # t = 0 and 0.5 s
