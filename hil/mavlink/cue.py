@@ -1,11 +1,14 @@
-"""The motion cue the run loop follows: washout of the newest sample, faded by feed health.
+"""The motion cue the run loop follows: the profile's cue of the newest sample, faded by feed health.
 
-Per control tick the loop calls ``step(feed.poll(), feed.ok, dt_s)``:
+The cue itself is a :class:`~hil.mavlink.cueprofile.ProfiledCue`: the profile's
+washout or attitude core (air and, where the profile has one, ground settings
+blended by the landed state). Per control tick the loop calls
+``step(feed.poll(), feed.ok, dt_s)``:
 
-* feed ok: the washout steps on the newest sample (held between samples)
+* feed ok: the cue steps on the newest sample (held between samples)
   and the fade weight rises to 1 over ``fade_in_s``;
-* feed lost: the washout is frozen at its last output and the weight falls to
-  0 over ``fade_out_s``, easing the platform to neutral; at 0 the washout is
+* feed lost: the cue is frozen at its last output and the weight falls to
+  0 over ``fade_out_s``, easing the platform to neutral; at 0 the cue is
   reset and the platform holds neutral until the feed returns.
 
 The output is ``neutral + w·(cue − neutral)`` with velocity and acceleration
@@ -14,19 +17,27 @@ differentiated through the weight, so the follower's target stays smooth.
 
 from __future__ import annotations
 
+import math
 from typing import Any, Literal
 
 import numpy as np
 
+from hil.geometry import Platform
 from hil.mavlink.config import CueingConfig, MavlinkConfig
+from hil.mavlink.cueprofile import CueProfile, ProfiledCue, resolve
 from hil.mavlink.fade import Fade
 from hil.mavlink.frames import VehicleSample
-from hil.mavlink.washout import Array, CueOutput, Washout
+from hil.mavlink.washout import Array, CueOutput
 
 CueState = Literal["waiting", "fading_in", "following", "fading_out", "holding"]
 
 
 class MotionCue:
+    """``profile``: a resolved :class:`CueProfile`, or a preset name (default:
+    ``cueing.profile``) resolved with ``mode`` (``follow --cueing``). ``platform``
+    bounds the attitude mode by the platform's reach at neutral; without it only the
+    configured limits do."""
+
     def __init__(
         self,
         cueing: CueingConfig,
@@ -34,9 +45,22 @@ class MotionCue:
         neutral: Array | tuple[float, ...],
         *,
         dof: int = 6,
+        profile: CueProfile | str | None = None,
+        mode: str | None = None,
+        platform: Platform | None = None,
     ) -> None:
-        self.washout = Washout(cueing, neutral, dof=dof)
-        self.neutral = self.washout.neutral
+        if not isinstance(profile, CueProfile):
+            profile = resolve(cueing, profile, mode)
+        elif mode is not None and mode != profile.mode:
+            raise ValueError(f"mode {mode!r} given with a resolved {profile.mode!r} profile")
+        reach = None
+        if platform is not None and "attitude" in (profile.mode, getattr(profile.ground, "mode", "")):
+            from hil.mavlink.attitude import workspace_reach
+
+            reach = workspace_reach(platform, math.radians(profile.air.yaw.limit_deg))
+        self.profile = profile
+        self.core = ProfiledCue(profile, neutral, dof=dof, reach=reach)
+        self.neutral = self.core.neutral
         self.fade = Fade(mavlink.fade_out_s, mavlink.fade_in_s)
         self.state: CueState = "waiting"
         self.fade_outs = 0
@@ -52,7 +76,7 @@ class MotionCue:
             self._sample = sample
         active = feed_ok and self._sample is not None
         if active and self._sample is not None:
-            out = self.washout.step(self._sample, dt_s)
+            out = self.core.step(self._sample, dt_s)
             self._offset = CueOutput(out.pose - self.neutral, out.vel, out.acc)
         else:
             self._offset = CueOutput(self._offset.pose, np.zeros(6), np.zeros(6))
@@ -60,7 +84,7 @@ class MotionCue:
         self._advance_state(active, w)
         if self.state == "holding":
             # Stale filter state must not leak into the next fade-in.
-            self.washout.reset()
+            self.core.reset()
             self._sample = None
             self._offset = CueOutput(np.zeros(6), np.zeros(6), np.zeros(6))
         self.time_s[self.state] += dt_s
@@ -82,11 +106,22 @@ class MotionCue:
             if before in ("following", "fading_in"):
                 self.fade_outs += 1
 
+    @property
+    def washout(self) -> ProfiledCue:
+        """The cue core (its name from before profiles; it has ``dof``)."""
+        return self.core
+
+    @property
+    def dof(self) -> int:
+        return self.core.dof
+
     def summary(self) -> dict[str, Any]:
-        return {
+        s: dict[str, Any] = {
             "state": self.state,
-            "dof": self.washout.dof,
+            "dof": self.core.dof,
             "fade_ins": self.fade_ins,
             "fade_outs": self.fade_outs,
             "time_s": {k: round(v, 3) for k, v in self.time_s.items()},
         }
+        s.update(self.core.summary())
+        return s

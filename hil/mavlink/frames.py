@@ -8,6 +8,11 @@ vectors map as (x, y, z) → (x, -y, -z); Euler angles as roll → roll,
 pitch → -pitch, yaw → -yaw (a nose-up vehicle pitch is a negative platform
 pitch). docs/mavlink.md lists which field feeds what.
 
+Where senders disagree with the MAVLink definition, the decoders follow what the
+autopilots and simulators actually send (read from their sources): RAW_IMU is
+read in ArduPilot's scaling, and HIL_STATE_QUATERNION's accelerations are not
+used (see the decoders).
+
 Nothing here touches a socket or a clock: a decoder takes a message object
 (anything with the message's attribute names and ``get_type()``) and returns
 a :class:`Reading` or a :class:`Drop` naming why the message was refused.
@@ -17,6 +22,7 @@ from __future__ import annotations
 
 import math
 import typing
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -48,14 +54,23 @@ DropReason = Literal[
 ]
 DROP_REASONS: tuple[DropReason, ...] = typing.get_args(DropReason)
 
+# Every message the feed decodes (the rest is ignored). EXTENDED_SYS_STATE carries
+# no motion, but the vehicle's landed state, and like the motion it is taken from
+# the locked source only.
 MOTION_MESSAGES: frozenset[str] = frozenset(
     {
         "ATTITUDE",
         "ATTITUDE_QUATERNION",
+        "HIL_STATE_QUATERNION",
+        "AHRS2",
         "HIGHRES_IMU",
         "SCALED_IMU",
+        "SCALED_IMU2",
+        "SCALED_IMU3",
+        "RAW_IMU",
         "SIM_STATE",
         "LOCAL_POSITION_NED",
+        "EXTENDED_SYS_STATE",
     }
 )
 
@@ -71,7 +86,9 @@ class Reading:
     """What one motion message says, in MAVLink's frames (NED, body FRD).
 
     ``vehicle_time_s`` is the sender's timestamp (boot time), None when the
-    message has none (SIM_STATE).
+    message has none (SIM_STATE, AHRS2, EXTENDED_SYS_STATE). An IMU's reading
+    carries its gyro in ``rates_rad_s`` with no attitude; AHRS2's an attitude
+    with no rates.
     """
 
     message: str
@@ -81,16 +98,21 @@ class Reading:
     specific_force_m_s2: Vec3 | None = None  # body FRD, ≈ (0, 0, -g) level at rest
     velocity_ned_m_s: Vec3 | None = None
     position_ned_m: Vec3 | None = None
+    landed: bool | None = None  # EXTENDED_SYS_STATE: on the ground (True), in the air (False)
 
 
 @dataclass(frozen=True)
 class VehicleSample:
     """The vehicle's motion as the feed last knew it, in MAVLink frames (NED, body FRD).
 
-    ``time_s`` is the local clock when the newest contributing message arrived.
+    ``time_s`` is the local clock when the attitude's message arrived.
     ``force_source`` names where the specific force came from: ``HIGHRES_IMU``,
-    ``SCALED_IMU``, ``SIM_STATE``, ``LOCAL_POSITION_NED`` (differentiated
+    ``SCALED_IMU``, ``SCALED_IMU2``, ``SCALED_IMU3``, ``SIM_STATE``, ``RAW_IMU``,
+    ``HIL_STATE_QUATERNION`` or ``LOCAL_POSITION_NED`` (both differentiated
     velocity) or ``gravity`` (none available: unaccelerated flight assumed).
+    ``attitude_source`` names the attitude's message: ``ATTITUDE``,
+    ``ATTITUDE_QUATERNION``, ``HIL_STATE_QUATERNION``, ``SIM_STATE`` or ``AHRS2``
+    (the fallback); empty where the sample was not made by the feed.
     """
 
     time_s: float
@@ -99,6 +121,9 @@ class VehicleSample:
     specific_force_m_s2: Vec3
     force_source: str
     velocity_ned_m_s: Vec3 | None = None
+    # The vehicle's landed state where it sends one (EXTENDED_SYS_STATE), else None.
+    landed: bool | None = None
+    attitude_source: str = ""
 
 
 # --- frame conversions -------------------------------------------------------
@@ -165,6 +190,36 @@ def ned_to_body(att: Vec3, v: Vec3) -> Vec3:
 def gravity_specific_force(att: Vec3) -> Vec3:
     """Body FRD specific force of unaccelerated flight: the reaction to gravity."""
     return ned_to_body(att, (0.0, 0.0, -G0_M_S2))
+
+
+def _quaternion_product(a: tuple[float, float, float, float],
+                        b: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
+
+
+def body_rates_between(prev: Vec3, att: Vec3, dt_s: float) -> Vec3:
+    """Body FRD rates (p, q, r) that turn ZYX attitude ``prev`` into ``att`` in ``dt_s``.
+
+    Through the relative rotation, not Euler-angle differences: a yaw or roll
+    crossing ±π and pitch near ±90° (where roll and yaw trade off) need no
+    special case. The rate is the constant one that does the turn, the shorter
+    way round.
+    """
+    q0 = euler_to_quaternion(*prev)
+    q1 = euler_to_quaternion(*att)
+    w, x, y, z = _quaternion_product((q0[0], -q0[1], -q0[2], -q0[3]), q1)
+    if w < 0.0:  # q and -q are the same rotation; take the shorter way
+        w, x, y, z = -w, -x, -y, -z
+    s = math.sqrt(x * x + y * y + z * z)
+    if s < 1e-12:
+        return (0.0, 0.0, 0.0)
+    k = 2.0 * math.atan2(s, w) / (s * dt_s)
+    return (x * k, y * k, z * k)
 
 
 def specific_force_from_velocity(
@@ -242,6 +297,18 @@ def decode_attitude(msg: Any) -> Reading | Drop:
     return drop or Reading("ATTITUDE", t, attitude_rad=att, rates_rad_s=rates)
 
 
+def _quaternion_attitude(q: tuple[float, float, float, float]) -> Vec3 | Drop:
+    """A (w, x, y, z) quaternion within QUATERNION_NORM_TOLERANCE of unit, normalised,
+    as ZYX Euler angles."""
+    if not _finite(*q):
+        return Drop("nan", "quaternion")
+    norm = math.sqrt(sum(c * c for c in q))
+    if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+        return Drop("absurd_attitude", f"quaternion norm {norm:.3g}")
+    w, x, y, z = (c / norm for c in q)
+    return quaternion_to_euler(w, x, y, z)
+
+
 def decode_attitude_quaternion(msg: Any) -> Reading | Drop:
     """ATTITUDE_QUATERNION: q1..q4 = w, x, y, z (FRD in NED) and body rates.
 
@@ -249,20 +316,51 @@ def decode_attitude_quaternion(msg: Any) -> Reading | Drop:
     platform cues the body's attitude.
     """
     t = float(msg.time_boot_ms) * 1e-3
-    q = (float(msg.q1), float(msg.q2), float(msg.q3), float(msg.q4))
+    att = _quaternion_attitude((float(msg.q1), float(msg.q2), float(msg.q3), float(msg.q4)))
+    if isinstance(att, Drop):
+        return att
     rates = _v(msg, "rollspeed", "pitchspeed", "yawspeed")
-    if not _finite(*q):
-        return Drop("nan", "quaternion")
-    norm = math.sqrt(sum(c * c for c in q))
-    if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
-        return Drop("absurd_attitude", f"quaternion norm {norm:.3g}")
-    att = quaternion_to_euler(*(c / norm for c in q))
     drop = check_rates(rates)
     return drop or Reading("ATTITUDE_QUATERNION", t, attitude_rad=att, rates_rad_s=rates)
 
 
+def decode_hil_state_quaternion(msg: Any) -> Reading | Drop:
+    """HIL_STATE_QUATERNION (a simulator's truth; PX4 SIH's display link):
+    ``attitude_quaternion`` w, x, y, z (FRD in NED), roll/pitch/yawspeed (rad/s,
+    body), vx/vy/vz (cm/s, NED), ``time_usec``.
+
+    xacc/yacc/zacc are deliberately not used. The message defines them in mG,
+    but senders fill them otherwise: PX4's stream puts the local position's
+    NED acceleration in m/s² there, truncated to whole m/s² (so about 0 in a
+    hover, not the −1 g of a specific force), the PX4 Gazebo plugin the body's
+    kinematic acceleration × 1000. Read as mG specific force either would be
+    free fall. The feed differentiates the velocity instead, which both fill
+    alike. Latitude, longitude, altitude and airspeeds are not used either.
+    """
+    t = float(msg.time_usec) * 1e-6
+    q = tuple(float(c) for c in msg.attitude_quaternion)
+    att = _quaternion_attitude((q[0], q[1], q[2], q[3]))
+    if isinstance(att, Drop):
+        return att
+    rates = _v(msg, "rollspeed", "pitchspeed", "yawspeed")
+    vel = _v(msg, "vx", "vy", "vz", 1e-2)
+    drop = _first(check_rates(rates), check_velocity(vel))
+    return drop or Reading("HIL_STATE_QUATERNION", t, attitude_rad=att, rates_rad_s=rates,
+                           velocity_ned_m_s=vel)
+
+
+def decode_ahrs2(msg: Any) -> Reading | Drop:
+    """AHRS2 (ArduPilot's second attitude estimate): roll, pitch, yaw (rad, ZYX,
+    NED). No rates and no timestamp: the feed takes the rates elsewhere
+    (docs/mavlink.md). Altitude, lat and lng are not used."""
+    att = _v(msg, "roll", "pitch", "yaw")
+    drop = check_attitude(att)
+    return drop or Reading("AHRS2", None, attitude_rad=att)
+
+
 def decode_highres_imu(msg: Any) -> Reading | Drop:
-    """HIGHRES_IMU: x/y/zacc, specific force in m/s² (body FRD); gyro checked only.
+    """HIGHRES_IMU: x/y/zacc, specific force in m/s² (body FRD); x/y/zgyro rad/s
+    (the rates an AHRS2 attitude lacks).
 
     ``fields_updated`` is not consulted: senders disagree on it, and a stale
     field is still a plausible value.
@@ -271,16 +369,44 @@ def decode_highres_imu(msg: Any) -> Reading | Drop:
     f = _v(msg, "xacc", "yacc", "zacc")
     gyro = _v(msg, "xgyro", "ygyro", "zgyro")
     drop = _first(check_specific_force(f), check_rates(gyro))
-    return drop or Reading("HIGHRES_IMU", t, specific_force_m_s2=f)
+    return drop or Reading("HIGHRES_IMU", t, rates_rad_s=gyro, specific_force_m_s2=f)
 
 
-def decode_scaled_imu(msg: Any) -> Reading | Drop:
-    """SCALED_IMU: x/y/zacc in mG, gyro in mrad/s (body FRD), converted to SI."""
-    t = float(msg.time_boot_ms) * 1e-3
+def _milli_imu(name: str, msg: Any, t: float) -> Reading | Drop:
+    """x/y/zacc in mG, x/y/zgyro in mrad/s (body FRD), converted to SI."""
     f = _v(msg, "xacc", "yacc", "zacc", G0_M_S2 * 1e-3)
     gyro = _v(msg, "xgyro", "ygyro", "zgyro", 1e-3)
     drop = _first(check_specific_force(f), check_rates(gyro))
-    return drop or Reading("SCALED_IMU", t, specific_force_m_s2=f)
+    return drop or Reading(name, t, rates_rad_s=gyro, specific_force_m_s2=f)
+
+
+def decode_scaled_imu(msg: Any) -> Reading | Drop:
+    """SCALED_IMU: x/y/zacc in mG, gyro in mrad/s (body FRD), ``time_boot_ms``."""
+    return _milli_imu("SCALED_IMU", msg, float(msg.time_boot_ms) * 1e-3)
+
+
+def decode_scaled_imu2(msg: Any) -> Reading | Drop:
+    """SCALED_IMU2, the second IMU (ArduPilot's IMU 1): as SCALED_IMU."""
+    return _milli_imu("SCALED_IMU2", msg, float(msg.time_boot_ms) * 1e-3)
+
+
+def decode_scaled_imu3(msg: Any) -> Reading | Drop:
+    """SCALED_IMU3, the third IMU: as SCALED_IMU."""
+    return _milli_imu("SCALED_IMU3", msg, float(msg.time_boot_ms) * 1e-3)
+
+
+def decode_raw_imu(msg: Any) -> Reading | Drop:
+    """RAW_IMU read as ArduPilot fills it: the same scaling as SCALED_IMU.
+
+    ArduPilot's GCS_MAVLINK::send_raw_imu sends its first IMU's accel × 1000/g
+    (mG) and gyro × 1000 (mrad/s), FRD, with ``time_usec`` in µs since boot;
+    ``id`` is 0 (its other IMUs go out as SCALED_IMU2/3) and is not consulted.
+    The message itself means raw sensor counts, and another sender's counts
+    (say 4096 per g) cannot be told apart from mG: a level vehicle would read
+    about 4 g, inside every bound. So the feed ranks RAW_IMU below the scaled
+    IMUs and SIM_STATE (docs/mavlink.md).
+    """
+    return _milli_imu("RAW_IMU", msg, float(msg.time_usec) * 1e-6)
 
 
 def decode_sim_state(msg: Any) -> Reading | Drop:
@@ -307,13 +433,31 @@ def decode_local_position_ned(msg: Any) -> Reading | Drop:
     return drop or Reading("LOCAL_POSITION_NED", t, velocity_ned_m_s=vel, position_ned_m=pos)
 
 
-_DECODERS = {
+# MAV_LANDED_STATE: 1 on ground; 2 in air, 3 taking off, 4 landing. 0 is
+# undefined, and so is a value this version does not know (the enum may grow):
+# it reads as None, not as a drop, for the field is the sender's to extend.
+_LANDED: dict[int, bool] = {1: True, 2: False, 3: False, 4: False}
+
+
+def decode_extended_sys_state(msg: Any) -> Reading:
+    """EXTENDED_SYS_STATE: ``landed_state`` to True (on the ground), False (in
+    the air, taking off, landing) or None (undefined). ``vtol_state`` is not used."""
+    return Reading("EXTENDED_SYS_STATE", None, landed=_LANDED.get(int(msg.landed_state)))
+
+
+_DECODERS: dict[str, Callable[[Any], Reading | Drop]] = {
     "ATTITUDE": decode_attitude,
     "ATTITUDE_QUATERNION": decode_attitude_quaternion,
+    "HIL_STATE_QUATERNION": decode_hil_state_quaternion,
+    "AHRS2": decode_ahrs2,
     "HIGHRES_IMU": decode_highres_imu,
     "SCALED_IMU": decode_scaled_imu,
+    "SCALED_IMU2": decode_scaled_imu2,
+    "SCALED_IMU3": decode_scaled_imu3,
+    "RAW_IMU": decode_raw_imu,
     "SIM_STATE": decode_sim_state,
     "LOCAL_POSITION_NED": decode_local_position_ned,
+    "EXTENDED_SYS_STATE": decode_extended_sys_state,
 }
 
 

@@ -19,6 +19,14 @@ Structure (docs/mavlink.md has the block diagram and references):
   order), tilt = asin(f/g) (forward acceleration → nose up), capped at
   ``tilt_max_deg`` and rate-limited to ``tilt_rate_limit_deg_s`` so the tilt
   itself stays below the vestibular rotation threshold.
+* Output axes (``[cueing] surge … yaw``): each axis's offset from neutral is
+  multiplied by its ``gain`` and ``sign`` and held within its limit by
+  :func:`soft_limit` (exact below nine tenths of it, a rounded knee above). An axis
+  with ``washout = false`` skips the part that returns it to neutral: translation
+  through the second-order s²/(s² + 2ζωn s + ωn²) (a sustained acceleration holds
+  a/ωn²), rotation by integrating the Euler rate. With every axis at its defaults
+  (gain 1, sign 1, washout on, limits beyond reach) the output is bit for bit the
+  washout without axes.
 
 Filters are discretised exactly for a zero-order-held input (matrix
 exponential of the augmented system), so any step ``dt_s`` is stable and the
@@ -29,12 +37,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
 
-from hil.mavlink.config import CueingConfig
+from hil.mavlink.config import AXES, CueingParams
 from hil.mavlink.frames import G0_M_S2, Vec3
 
 Array = npt.NDArray[np.float64]
@@ -45,6 +53,43 @@ _GRAVITY_UP = np.array([0.0, 0.0, G0_M_S2])
 _INPUT_GUARD_M_S2 = 20.0 * G0_M_S2
 # Euler-rate mapping is singular at ±90° pitch; the platform never gets near.
 _PITCH_GUARD_RAD = math.radians(80.0)
+# The last tenth of an axis limit is a rounded knee (soft_limit): the target's
+# velocity has no step where it meets the limit.
+KNEE_FRACTION = 0.1
+
+
+def knee(a: Array, limit: Array) -> tuple[Array, Array, Array]:
+    """The soft limit of ``a`` ≥ 0 and its first two derivatives (d/da, d²/da²).
+
+    Identity up to ``limit - k``, then ``a - u²/(4k)`` with ``u = a - (limit - k)``
+    up to ``limit + k`` where it meets ``limit`` with zero slope, then flat:
+    continuous with its first derivative, k = KNEE_FRACTION · limit.
+    """
+    k = KNEE_FRACTION * limit
+    u = np.clip(a - (limit - k), 0.0, 2.0 * k)
+    bent = (u > 0.0) & (u < 2.0 * k)
+    beyond = u >= 2.0 * k
+    with np.errstate(divide="ignore", invalid="ignore"):
+        y = np.where(bent, a - u * u / (4.0 * k), np.where(beyond, limit, a))
+        d1 = np.where(bent, 1.0 - u / (2.0 * k), np.where(beyond, 0.0, 1.0))
+        d2 = np.where(bent, -1.0 / (2.0 * k), 0.0)
+    return y, d1, d2
+
+
+def soft_limit(x: Array, xd: Array, xdd: Array,
+               limit: Array) -> tuple[Array, Array, Array, npt.NDArray[np.bool_]]:
+    """Each of ``x`` held within ±``limit`` by a rounded knee, with its velocity and
+    acceleration by the chain rule; and which elements it changed.
+
+    Elements at or below (1 − KNEE_FRACTION)·limit are returned as they are, bit for bit.
+    """
+    inside = np.abs(x) <= (1.0 - KNEE_FRACTION) * limit
+    if bool(inside.all()):
+        return x, xd, xdd, np.zeros(x.shape, dtype=bool)
+    s = np.sign(x)
+    y, d1, d2 = knee(np.abs(x), limit)
+    return (np.where(inside, x, s * y), np.where(inside, xd, d1 * xd),
+            np.where(inside, xdd, d1 * xdd + s * d2 * xd * xd), ~inside)
 
 
 class MotionInput(Protocol):
@@ -111,7 +156,7 @@ class _Lti:
         return pair
 
 
-def translational_filter(cfg: CueingConfig) -> tuple[_Lti, Array]:
+def translational_filter(cfg: CueingParams) -> tuple[_Lti, Array]:
     """s/((s² + 2ζωn s + ωn²)(s + ωb)) in controllable form, and its denominator (a0, a1, a2)."""
     w, z, wb = (cfg.translational_hp_omega_rad_s, cfg.translational_hp_zeta,
                 cfg.translational_hp_break_rad_s)
@@ -156,7 +201,7 @@ class Washout:
     coordination only, translation held at neutral.
     """
 
-    def __init__(self, config: CueingConfig, neutral: Array | tuple[float, ...], *,
+    def __init__(self, config: CueingParams, neutral: Array | tuple[float, ...], *,
                  dof: int = 6) -> None:
         if dof not in (3, 6):
             raise ValueError(f"dof must be 3 or 6, not {dof!r}")
@@ -169,6 +214,22 @@ class Washout:
         self._tilt_lp = _second_order(w_lp, config.tilt_lp_zeta, w_lp * w_lp)
         self._tilt_rate = math.radians(config.tilt_rate_limit_deg_s)
         self._tilt_max = math.radians(config.tilt_max_deg)
+        axes = (config.surge, config.sway, config.heave, config.roll, config.pitch, config.yaw)
+        self._factor = np.array([a.gain * a.sign for a in axes], dtype=np.float64)
+        self._limit = np.array([config.surge.limit_m, config.sway.limit_m, config.heave.limit_m,
+                                math.radians(config.roll.limit_deg),
+                                math.radians(config.pitch.limit_deg),
+                                math.radians(config.yaw.limit_deg)])
+        self._hold = np.array([not a.washout for a in axes])
+        self._trans_hold = _second_order(config.translational_hp_omega_rad_s,
+                                         config.translational_hp_zeta, 1.0)
+        # A held rotation integrates; past where the output saturates (the knee's
+        # end, divided by the gain) more would only delay its way back.
+        with np.errstate(divide="ignore"):
+            self._wind = np.where(self._factor[3:] != 0.0,
+                                  self._limit[3:] * (1.0 + KNEE_FRACTION) / np.abs(self._factor[3:]),
+                                  0.0)
+        self.limited_ticks = np.zeros(6, dtype=np.int64)
         self.reset()
 
     def reset(self) -> None:
@@ -176,6 +237,8 @@ class Washout:
         self._xt = np.zeros((3, 3))  # per translational axis
         self._xr = np.zeros((3, 2))  # per Euler angle
         self._xl = np.zeros((2, 2))  # tilt low-pass, surge and sway
+        self._xt_hold = np.zeros((3, 2))  # translation without washout, per axis
+        self._xr_hold = np.zeros(3)  # rotation without washout: the integrated Euler rate
         self._tilt = np.zeros(2)  # roll, pitch (FLU)
         self._tilt_vel = np.zeros(2)
         self._angles = np.zeros(3)  # platform attitude offset, for R_s and T_s
@@ -212,6 +275,15 @@ class Washout:
             pose_off[:3] = self._xt[:, 1]
             vel[:3] = self._xt[:, 2]
             acc[:3] = -a0 * self._xt[:, 0] - a1 * self._xt[:, 1] - a2 * self._xt[:, 2] + a
+            held = self._hold[:3]
+            if held.any():
+                ad, bd = self._trans_hold.discrete(dt_s)
+                self._xt_hold = self._xt_hold @ ad.T + np.outer(a, bd)
+                wn, zn = cfg.translational_hp_omega_rad_s, cfg.translational_hp_zeta
+                x, xv = self._xt_hold[:, 0], self._xt_hold[:, 1]
+                pose_off[:3] = np.where(held, x, pose_off[:3])
+                vel[:3] = np.where(held, xv, vel[:3])
+                acc[:3] = np.where(held, a - wn * wn * x - 2 * zn * wn * xv, acc[:3])
 
         lim = cfg.rotational_limit_rad_s
         # Clipped before the Euler-rate map (so it sees bounded numbers) and after
@@ -229,6 +301,14 @@ class Washout:
         rot_vel = -wr * wr * self._xr[:, 0] - 2 * zr * wr * self._xr[:, 1] + euler_rate
         # The input's own derivative is unknown under a held input; leave it out.
         rot_acc = -wr * wr * self._xr[:, 1] - 2 * zr * wr * rot_vel
+        held = self._hold[3:]
+        if held.any():
+            free = self._xr_hold + euler_rate * dt_s  # exact for a held input
+            self._xr_hold = np.clip(free, -self._wind, self._wind)
+            moving = self._xr_hold == free
+            rot = np.where(held, self._xr_hold, rot)
+            rot_vel = np.where(held, np.where(moving, euler_rate, 0.0), rot_vel)
+            rot_acc = np.where(held, 0.0, rot_acc)
 
         ad, bd = self._tilt_lp.discrete(dt_s)
         surge_sway = f[:2] * cfg.translational_scale
@@ -250,7 +330,17 @@ class Washout:
         vel[3:5] += self._tilt_vel
         acc[3:] = rot_acc
         acc[3:5] += tilt_acc
+
+        f = self._factor
+        pose_off, vel, acc, limited = soft_limit(pose_off * f, vel * f, acc * f, self._limit)
+        self.limited_ticks += limited
+        # The platform's attitude as sent: what turns gravity in the next step.
         self._angles = pose_off[3:].copy()
 
         self.last = CueOutput(self.neutral + pose_off, vel, acc)
         return self.last
+
+    def summary(self) -> dict[str, Any]:
+        """Ticks each output axis spent in its limit's knee or at the limit."""
+        return {"axis_limited_ticks": dict(zip(AXES, (int(n) for n in self.limited_ticks),
+                                               strict=True))}

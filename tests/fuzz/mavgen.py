@@ -18,8 +18,9 @@ from pymavlink.dialects.v20 import all as mav2
 from hil.mavlink.feed import MavlinkFeed
 from hil.mavlink.frames import G0_M_S2, MOTION_MESSAGES, VehicleSample, euler_to_quaternion
 
-KINDS: tuple[str, ...] = ("ATTITUDE", "ATTITUDE_QUATERNION", "HIGHRES_IMU", "SCALED_IMU",
-                          "SIM_STATE", "LOCAL_POSITION_NED")
+KINDS: tuple[str, ...] = ("ATTITUDE", "ATTITUDE_QUATERNION", "HIL_STATE_QUATERNION", "AHRS2",
+                          "HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU",
+                          "SIM_STATE", "LOCAL_POSITION_NED", "EXTENDED_SYS_STATE")
 assert set(KINDS) == MOTION_MESSAGES  # a new motion message must be fuzzed too
 MAV_TYPE_FIXED_WING = 1
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
@@ -77,14 +78,27 @@ def fields(dirty: bool) -> dict[str, st.SearchStrategy[tuple[Any, ...]]]:
              else unit_quaternions(st.floats(0.95, 1.05)))
     # mG and mrad/s in int16: the whole range is up to 33 g and 33 rad/s.
     imu = st.integers(-32768, 32767) if dirty else st.integers(-5000, 5000)
+    milli_imu = st.tuples(vec(imu), vec(st.integers(-32768, 32767) if dirty
+                                        else st.integers(-30000, 30000)))
+    int16, int32 = st.integers(-32768, 32767), st.integers(-2**31, 2**31 - 1)
+    # cm/s in int16: at most 327 m/s, inside the speed bound; clean ones change by
+    # little, so their difference is a plausible acceleration.
+    cm_s = int16 if dirty else st.integers(-3000, 3000)
     return {
         "ATTITUDE": st.tuples(angles, rates),
         "ATTITUDE_QUATERNION": st.tuples(quats, rates),
+        # quaternion, rates, NED velocity (cm/s), the unused xacc..zacc (mG), lat/lon/alt
+        "HIL_STATE_QUATERNION": st.tuples(quats, rates, vec(cm_s), vec(int16), vec(int32)),
+        "AHRS2": st.tuples(angles, wild if dirty else inside(-100.0, 5000.0), vec(int32, 2)),
         "HIGHRES_IMU": st.tuples(forces, rates),
-        "SCALED_IMU": st.tuples(vec(imu), vec(st.integers(-32768, 32767) if dirty
-                                              else st.integers(-30000, 30000))),
+        "SCALED_IMU": milli_imu,
+        "SCALED_IMU2": milli_imu,
+        "SCALED_IMU3": milli_imu,
+        "RAW_IMU": milli_imu,
         "SIM_STATE": st.tuples(quats, angles, forces, rates, vec(wild), velocities),
         "LOCAL_POSITION_NED": st.tuples(vec(f(-1e4, 1e4)), velocities),
+        # vtol_state, landed_state: any byte at all, or the defined values
+        "EXTENDED_SYS_STATE": vec(st.integers(0, 255) if dirty else st.integers(0, 4), 2),
     }
 
 
@@ -125,8 +139,18 @@ def encode(mav: Any, m: Motion, t_s: float) -> Any:
         return mav.attitude_quaternion_encode(ms, *f[0], *f[1])
     if m.kind == "HIGHRES_IMU":
         return mav.highres_imu_encode(ms * 1000, *f[0], *f[1], 0, 0, 0, 0, 0, 0, 0, 0xFFFF)
-    if m.kind == "SCALED_IMU":
-        return mav.scaled_imu_encode(ms, *f[0], *f[1], 0, 0, 0)
+    if m.kind in ("SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3"):
+        return getattr(mav, m.kind.lower() + "_encode")(ms, *f[0], *f[1], 0, 0, 0)
+    if m.kind == "RAW_IMU":
+        return mav.raw_imu_encode(ms * 1000, *f[0], *f[1], 0, 0, 0)
+    if m.kind == "HIL_STATE_QUATERNION":
+        q, rates, v, acc, geo = f
+        return mav.hil_state_quaternion_encode(ms * 1000, list(q), *rates, *geo, *v, 0, 0, *acc)
+    if m.kind == "AHRS2":
+        att, alt, latlng = f
+        return mav.ahrs2_encode(*att, alt, *latlng)
+    if m.kind == "EXTENDED_SYS_STATE":
+        return mav.extended_sys_state_encode(*f)
     if m.kind == "SIM_STATE":
         q, att, acc, gyro, geo, v = f
         return mav.sim_state_encode(*q, *att, *acc, *gyro, *geo, 1.0, 1.0, *v)

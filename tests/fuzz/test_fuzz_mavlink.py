@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import all as mav2
 
 from hil.mavlink.config import MavlinkConfig
-from hil.mavlink.feed import MavlinkFeed
+from hil.mavlink.feed import FALLBACK_ATTITUDE, FORCE_PRIORITY, MavlinkFeed
 from hil.mavlink.frames import (
     ANGLE_SLACK_RAD,
     MAX_RATE_RAD_S,
@@ -45,8 +45,15 @@ def finite(*vs: float) -> bool:
     return all(math.isfinite(v) for v in vs)
 
 
+ATTITUDE_SOURCES = frozenset({"ATTITUDE", "ATTITUDE_QUATERNION", "HIL_STATE_QUATERNION",
+                              "SIM_STATE", FALLBACK_ATTITUDE})
+
+
 def check_sample(s: VehicleSample) -> None:
     assert finite(*s.attitude_rad, *s.rates_rad_s, *s.specific_force_m_s2)
+    assert s.force_source in (*FORCE_PRIORITY, "gravity")
+    assert s.attitude_source in ATTITUDE_SOURCES
+    assert s.landed in (None, True, False)
     assert all(abs(a) <= math.pi + ANGLE_SLACK_RAD for a in s.attitude_rad)
     assert abs(s.attitude_rad[1]) <= math.pi / 2 + ANGLE_SLACK_RAD
     assert all(abs(r) <= MAX_RATE_RAD_S for r in s.rates_rad_s)
@@ -74,7 +81,8 @@ def test_decoders_give_a_bounded_reading_or_a_drop(m: Motion) -> None:
         return
     assert isinstance(out, Reading) and out.message == m.kind
     if out.attitude_rad is not None:
-        assert out.rates_rad_s is not None
+        # Every attitude comes with its rates but AHRS2's, which has none.
+        assert (out.rates_rad_s is None) == (m.kind == "AHRS2")
         att = out.attitude_rad
         assert finite(*att) and abs(att[0]) <= math.pi + ANGLE_SLACK_RAD
         assert abs(att[1]) <= math.pi / 2 + ANGLE_SLACK_RAD and abs(att[2]) <= math.pi + ANGLE_SLACK_RAD
@@ -89,8 +97,25 @@ def test_decoders_give_a_bounded_reading_or_a_drop(m: Motion) -> None:
     if out.position_ned_m is not None:
         assert finite(*out.position_ned_m)
     # Every field the reading was made from was finite on the wire.
-    if m.kind in ("ATTITUDE", "HIGHRES_IMU", "LOCAL_POSITION_NED"):
+    if m.kind in ("ATTITUDE", "ATTITUDE_QUATERNION", "HIL_STATE_QUATERNION", "HIGHRES_IMU",
+                  "LOCAL_POSITION_NED"):
         assert finite(*m.fields[0], *m.fields[1])
+    if m.kind == "AHRS2":
+        assert finite(*m.fields[0])
+    # The IMUs in mG and mrad/s: the reading is the wire's integers, scaled.
+    if m.kind in ("SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU"):
+        assert out.specific_force_m_s2 == pytest.approx(
+            tuple(c * 9.80665e-3 for c in m.fields[0]))
+        assert out.rates_rad_s == pytest.approx(tuple(c * 1e-3 for c in m.fields[1]))
+    # HIL_STATE_QUATERNION's velocity is the wire's cm/s; its accelerations are not read.
+    if m.kind == "HIL_STATE_QUATERNION":
+        assert out.velocity_ned_m_s == pytest.approx(tuple(c * 1e-2 for c in m.fields[2]))
+        assert out.specific_force_m_s2 is None
+    # The landed state: only EXTENDED_SYS_STATE has one, and only 1..4 say it.
+    if m.kind == "EXTENDED_SYS_STATE":
+        assert out.landed is {1: True, 2: False, 3: False, 4: False}.get(m.fields[1])
+    else:
+        assert out.landed is None
 
 
 # --- the triage of a poll's datagrams (hil/mavlink/triage.py) ------------------------------

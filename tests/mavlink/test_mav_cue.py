@@ -24,6 +24,11 @@ DT = 0.02
 PUSH = VehicleSample(0.0, (0.0, 0.0, 0.0), (0.2, 0.1, 0.05), (1.5, -1.0, -G0_M_S2 + 0.5), "t")
 
 
+def state(cue: MotionCue) -> str:
+    """Read afresh (mypy would keep an earlier assert's narrowing of ``cue.state``)."""
+    return cue.state
+
+
 def steps(cue: MotionCue, seconds: float, sample: VehicleSample | None, ok: bool) -> np.ndarray:
     return np.array([cue.step(sample, ok, DT).pose for _ in range(round(seconds / DT))])
 
@@ -96,10 +101,10 @@ def test_loss_eases_to_neutral_holds_and_recovery_fades_back_in() -> None:
 
     # Back: fades in from neutral (the washout restarted), following after fade_in_s.
     first = cue.step(PUSH, True, DT)
-    assert cue.state == "fading_in" and cue.fade_ins == 2
+    assert state(cue) == "fading_in" and cue.fade_ins == 2
     assert np.abs(first.pose - NEUTRAL).max() < 1e-4
     steps(cue, mav.fade_in_s, PUSH, True)
-    assert cue.state == "following"
+    assert state(cue) == "following"
     summary = cue.summary()
     assert summary["fade_outs"] == 1 and summary["fade_ins"] == 2
     assert summary["time_s"]["holding"] == pytest.approx(100 * DT, abs=2.5 * DT)
@@ -111,7 +116,7 @@ def test_a_short_dropout_fades_partly_and_comes_back() -> None:
     steps(cue, 0.3, None, False)
     assert cue.state == "fading_out" and 0.0 < cue.fade.weight < 1.0
     cue.step(PUSH, True, DT)
-    assert cue.state == "fading_in"
+    assert state(cue) == "fading_in"
 
 
 def test_three_dof_cue_has_no_translation() -> None:
@@ -125,7 +130,10 @@ def test_default_toml_matches_the_dataclass_defaults() -> None:
     text = resources.files("hil").joinpath("default.toml").read_text(encoding="utf-8")
     data = tomllib.loads(text)
     for cls in (MavlinkConfig, CueingConfig):
-        defaults = {f.name: getattr(cls(), f.name) for f in dataclasses.fields(cls)}
+        # Per-axis tables compare as the TOML tables they are written as.
+        defaults = {f.name: (dataclasses.asdict(v) if dataclasses.is_dataclass(v)
+                             and not isinstance(v, type) else v)
+                    for f in dataclasses.fields(cls) for v in [getattr(cls(), f.name)]}
         assert data[cls.SECTION] == defaults
 
 

@@ -15,8 +15,14 @@ import pytest
 
 from hil.errors import InputError
 from hil.mavlink.config import MavlinkConfig
-from hil.mavlink.feed import MavlinkFeed, parse_connection, parse_source
-from hil.mavlink.frames import G0_M_S2, VehicleSample, gravity_specific_force
+from hil.mavlink.feed import FORCE_PRIORITY, MavlinkFeed, parse_connection, parse_source
+from hil.mavlink.frames import (
+    G0_M_S2,
+    VehicleSample,
+    euler_to_quaternion,
+    gravity_specific_force,
+    specific_force_from_velocity,
+)
 from hil.mavlink.sender import MotionSender
 from hil.mavlink.signing import SignatureChecker, load_signing_key
 
@@ -39,9 +45,10 @@ def clock() -> FakeClock:
 
 def open_pair(clock: Callable[[], float], *, source: tuple[int, int | None] | None = None,
               key: bytes | None = None, sender_key: bytes | None = None,
-              system_id: int = 1) -> tuple[MavlinkFeed, MotionSender]:
-    feed = MavlinkFeed("udpin:127.0.0.1:0", MavlinkConfig(), source=source, signing_key=key,
-                       clock=clock)
+              system_id: int = 1,
+              config: MavlinkConfig | None = None) -> tuple[MavlinkFeed, MotionSender]:
+    feed = MavlinkFeed("udpin:127.0.0.1:0", config or MavlinkConfig(), source=source,
+                       signing_key=key, clock=clock)
     addr = feed.local_address
     assert addr is not None and addr[0] == "127.0.0.1"
     sender = MotionSender(f"udpout:127.0.0.1:{addr[1]}", system_id=system_id,
@@ -352,8 +359,13 @@ def test_force_sources_fall_back_in_order(pair: tuple[MavlinkFeed, MotionSender]
     assert s.force_source == "gravity"
 
 
-def test_the_bridge_heartbeats_at_1_hz_as_a_signed_mavlink2_onboard_controller() -> None:
-    feed, sender = open_pair(time.monotonic, key=KEY, sender_key=KEY)
+# Asking for streams it is a ground station (autopilots stream to a GCS they see);
+# told to stay silent, an onboard controller as before.
+@pytest.mark.parametrize(("ask", "mav_type"), [(True, 6), (False, 18)])
+def test_the_bridge_heartbeats_at_1_hz_signed_as_gcs_or_onboard_controller(ask: bool,
+                                                                           mav_type: int) -> None:
+    feed, sender = open_pair(time.monotonic, key=KEY, sender_key=KEY,
+                             config=MavlinkConfig(stream_request=ask))
     checker = SignatureChecker(KEY, time.time)
     with feed, sender:
         sender.heartbeat()
@@ -372,7 +384,7 @@ def test_the_bridge_heartbeats_at_1_hz_as_a_signed_mavlink2_onboard_controller()
             assert raw[0] == 0xFD  # MAVLink 2
             assert checker.check(raw) is None
             assert (m.get_srcSystem(), m.get_srcComponent()) == (250, 191)  # type: ignore[attr-defined]
-            assert m.autopilot == 8 and m.type == 18  # type: ignore[attr-defined]
+            assert m.autopilot == 8 and m.type == mav_type  # type: ignore[attr-defined]
         assert feed.heartbeats_sent == len(beats)
 
 
@@ -413,3 +425,249 @@ def test_close_is_idempotent_and_a_closed_feed_refuses_to_poll(clock: FakeClock)
     feed.close()
     with pytest.raises(InputError):
         feed.poll()
+
+
+# --- the autopilots' other message sets: priorities, fallback attitude, landed state -------
+
+
+def accepted_reaches(feed: MavlinkFeed, n: int, kind: str = "ATTITUDE") -> Callable[[], bool]:
+    return lambda: accepted(feed, kind) == n
+
+
+def lock(feed: MavlinkFeed, sender: MotionSender) -> None:
+    sender.heartbeat()
+    pump(feed, lambda: feed.source is not None)
+    assert feed.source is not None
+
+
+def hil_state(sender: MotionSender, t_s: float, att: tuple[float, float, float] = LEVEL,
+              v_cm_s: tuple[int, int, int] = (0, 0, 0),
+              rates: tuple[float, float, float] = LEVEL) -> None:
+    # xacc..zacc 0, as PX4 sends them in a hover (NED m/s², truncated): never read.
+    sender.send(sender.mav.hil_state_quaternion_encode(
+        round(t_s * 1e6), list(euler_to_quaternion(*att)), *rates, 473_977_000, 85_455_000,
+        488_000, *v_cm_s, 0, 0, 0, 0, 0))
+
+
+def ahrs2(sender: MotionSender, att: tuple[float, float, float]) -> None:
+    sender.send(sender.mav.ahrs2_encode(*att, 100.0, 473_977_000, 85_455_000))
+
+
+def send_force(sender: MotionSender, name: str, fx_g: float, t_s: float) -> None:
+    """Source ``name`` saying: level, specific force (fx_g·g, 0, −g), at vehicle time t_s."""
+    mav, ms, fx = sender.mav, round(t_s * 1000), fx_g * G0_M_S2
+    mg = round(fx_g * 1000)
+    if name == "HIGHRES_IMU":
+        sender.send(mav.highres_imu_encode(ms * 1000, fx, 0, -G0_M_S2, *[0] * 10, 0x3F))
+    elif name in ("SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3"):
+        sender.send(getattr(mav, name.lower() + "_encode")(ms, mg, 0, -1000, *[0] * 6))
+    elif name == "RAW_IMU":
+        sender.send(mav.raw_imu_encode(ms * 1000, mg, 0, -1000, *[0] * 6))
+    elif name == "SIM_STATE":
+        sender.send(mav.sim_state_encode(1, 0, 0, 0, 0, 0, 0, fx, 0, -G0_M_S2, 0, 0, 0,
+                                         47.0, 8.0, 500.0, 1.0, 1.0, 0, 0, 0))
+    else:  # a velocity accelerating north at fx over 0.1 s, differentiated by the feed
+        for dt, v in ((0.0, 10.0), (0.1, 10.0 + fx * 0.1)):
+            if name == "HIL_STATE_QUATERNION":
+                hil_state(sender, t_s + dt, v_cm_s=(round(v * 100), 0, 0))
+            else:
+                sender.send(mav.local_position_ned_encode(round((t_s + dt) * 1000), 0, 0, 0,
+                                                          v, 0, 0))
+
+
+def test_specific_force_sources_rank_in_the_stated_order(
+        pair: tuple[MavlinkFeed, MotionSender], clock: FakeClock) -> None:
+    feed, sender = pair
+    lock(feed, sender)
+    assert FORCE_PRIORITY == ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3",
+                              "SIM_STATE", "HIL_STATE_QUATERNION", "RAW_IMU",
+                              "LOCAL_POSITION_NED")
+    # Round k: every source from the k-th on says its own force, all at once; the
+    # k-th must win. (Between rounds the clock moves past loss_timeout_s: the last
+    # round's sources go stale.)
+    for k, name in enumerate(FORCE_PRIORITY):
+        clock.t += 0.6
+        t = 10.0 * (k + 1)
+        send_attitude(sender, t, roll=0.0)
+        for j, other in enumerate(FORCE_PRIORITY[k:], start=k):
+            send_force(sender, other, 0.1 * (j + 1), t)
+        send_attitude(sender, t + 0.2, roll=0.0)
+        s = pump(feed, accepted_reaches(feed, 2 * (k + 1)))[-1]
+        assert s.force_source == name, (k, s.force_source)
+        assert s.specific_force_m_s2 == pytest.approx((0.1 * (k + 1) * G0_M_S2, 0, -G0_M_S2),
+                                                      abs=0.05)
+    clock.t += 0.6
+    send_attitude(sender, 100.0, roll=0.0)
+    s = pump(feed, lambda: accepted(feed) == 2 * len(FORCE_PRIORITY) + 1)[-1]
+    assert s.force_source == "gravity"
+    summary = feed.summary()
+    assert summary["force_source"] == "gravity" and summary["attitude_source"] == "ATTITUDE"
+    assert set(summary["force_sources_seen"]) == {*FORCE_PRIORITY, "gravity"}
+    assert feed.drops == dict.fromkeys(feed.drops, 0)
+
+
+def test_scaled_imu2_beats_raw_imu_and_raw_imu_stands_in(
+        pair: tuple[MavlinkFeed, MotionSender], clock: FakeClock) -> None:
+    # ArduPilot's RAW_SENSORS group: RAW_IMU (its IMU 0) and SCALED_IMU2 (IMU 1).
+    feed, sender = pair
+    lock(feed, sender)
+    sender.send(sender.mav.raw_imu_encode(1_000_000, 0, 0, -2000, 0, 0, 0, 0, 0, 0))
+    sender.send(sender.mav.scaled_imu2_encode(1000, 100, 0, -1000, 0, 0, 0, 0, 0, 0))
+    send_attitude(sender, 1.0, roll=0.0)
+    s = pump(feed, lambda: accepted(feed) == 1)[-1]
+    assert s.force_source == "SCALED_IMU2"
+    assert s.specific_force_m_s2 == pytest.approx((0.1 * G0_M_S2, 0.0, -G0_M_S2))
+    clock.t += 0.3  # SCALED_IMU2 still fresh: still the source
+    sender.send(sender.mav.raw_imu_encode(1_300_000, 0, 0, -2000, 0, 0, 0, 0, 0, 0))
+    send_attitude(sender, 1.3, roll=0.0)
+    assert pump(feed, lambda: accepted(feed) == 2)[-1].force_source == "SCALED_IMU2"
+    clock.t += 0.3  # 0.6 s since SCALED_IMU2: stale; RAW_IMU stands in
+    sender.send(sender.mav.raw_imu_encode(1_600_000, 0, 0, -2000, 0, 0, 0, 0, 0, 0))
+    send_attitude(sender, 1.6, roll=0.0)
+    s = pump(feed, lambda: accepted(feed) == 3)[-1]
+    assert s.force_source == "RAW_IMU"
+    assert s.specific_force_m_s2 == pytest.approx((0.0, 0.0, -2 * G0_M_S2))
+    assert feed.summary()["force_sources_seen"] == {"SCALED_IMU2": 2, "RAW_IMU": 1}
+    assert accepted(feed, "RAW_IMU") == 3 and accepted(feed, "SCALED_IMU2") == 1
+
+
+def test_hil_state_quaternion_alone_gives_attitude_rates_and_force(
+        pair: tuple[MavlinkFeed, MotionSender]) -> None:
+    feed, sender = pair
+    lock(feed, sender)
+    att = (0.1, 0.05, 1.0)
+    hil_state(sender, 1.0, att, (1000, 0, 0), (0.01, 0.02, 0.03))
+    s = pump(feed, lambda: accepted(feed, "HIL_STATE_QUATERNION") == 1)[-1]
+    assert s.attitude_source == "HIL_STATE_QUATERNION"
+    assert s.attitude_rad == pytest.approx(att, abs=1e-6)
+    assert s.rates_rad_s == pytest.approx((0.01, 0.02, 0.03), abs=1e-7)
+    # One velocity is no difference yet; its xacc..zacc of 0 are not a free fall.
+    assert s.force_source == "gravity"
+    assert s.specific_force_m_s2 == pytest.approx(gravity_specific_force(s.attitude_rad))
+    hil_state(sender, 1.1, att, (1020, 0, 0))  # 2 m/s² north
+    s = pump(feed, lambda: accepted(feed, "HIL_STATE_QUATERNION") == 2)[-1]
+    assert s.force_source == "HIL_STATE_QUATERNION"
+    assert s.specific_force_m_s2 == pytest.approx(specific_force_from_velocity(
+        s.attitude_rad, (10.0, 0, 0), (10.2, 0, 0), 0.1), abs=1e-6)
+    assert s.velocity_ned_m_s == pytest.approx((10.2, 0.0, 0.0))
+    # 10 ms later is too close to difference (cm/s over 10 ms is 1 m/s² of rounding): the
+    # reference stays, and 20 ms after it the difference is taken from it.
+    hil_state(sender, 1.11, att, (1030, 0, 0))
+    hil_state(sender, 1.12, att, (1026, 0, 0))  # 3 m/s² north since 1.1 s
+    s = pump(feed, lambda: accepted(feed, "HIL_STATE_QUATERNION") == 4)[-1]
+    assert s.specific_force_m_s2 == pytest.approx(specific_force_from_velocity(
+        s.attitude_rad, (10.2, 0, 0), (10.26, 0, 0), 0.02), abs=1e-4)
+    summary = feed.summary()
+    assert summary["attitude_source"] == "HIL_STATE_QUATERNION"
+    assert set(summary["attitude_sources_seen"]) == {"HIL_STATE_QUATERNION"}
+
+
+def test_ahrs2_alone_takes_its_rates_from_a_fresh_imu_gyro(
+        pair: tuple[MavlinkFeed, MotionSender]) -> None:
+    feed, sender = pair
+    lock(feed, sender)
+    sender.send(sender.mav.scaled_imu2_encode(1000, 0, 0, -1000, 100, -50, 200, 0, 0, 0))
+    ahrs2(sender, (0.2, -0.1, 0.5))
+    s = pump(feed, lambda: accepted(feed, "AHRS2") == 1)[-1]
+    assert s.attitude_source == "AHRS2"
+    assert s.attitude_rad == pytest.approx((0.2, -0.1, 0.5), abs=1e-6)
+    assert s.rates_rad_s == pytest.approx((0.1, -0.05, 0.2))
+    assert s.force_source == "SCALED_IMU2"
+    summary = feed.summary()
+    assert summary["rates_source"] == "SCALED_IMU2" and summary["attitude_source"] == "AHRS2"
+
+
+def test_ahrs2_without_an_imu_differences_its_attitudes(
+        pair: tuple[MavlinkFeed, MotionSender], clock: FakeClock) -> None:
+    feed, sender = pair
+    lock(feed, sender)
+    ahrs2(sender, (0.0, 0.0, math.pi - 0.025))
+    s = pump(feed, lambda: accepted(feed, "AHRS2") == 1)[-1]
+    assert s.rates_rad_s == (0.0, 0.0, 0.0) and feed.rates_source == "none"
+    assert s.force_source == "gravity"
+    clock.t += 0.1
+    ahrs2(sender, (0.0, 0.0, -math.pi + 0.025))  # yawing right through ±π at 0.5 rad/s
+    s = pump(feed, lambda: accepted(feed, "AHRS2") == 2)[-1]
+    assert s.rates_rad_s == pytest.approx((0.0, 0.0, 0.5), abs=1e-5)
+    assert feed.rates_source == "AHRS2" and s.attitude_source == "AHRS2"
+    # A jump no vehicle turns: about 2 rad in 30 ms, over 35 rad/s about one axis.
+    clock.t += 0.03
+    ahrs2(sender, (2.5, 1.2, 0.0))
+    pump(feed, lambda: feed.drops["absurd_rate"] == 1)
+    assert feed.drops["absurd_rate"] == 1 and accepted(feed, "AHRS2") == 2
+    # The next one differences from where the jump went: no rotation since.
+    clock.t += 0.1
+    ahrs2(sender, (2.5, 1.2, 0.0))
+    s = pump(feed, lambda: accepted(feed, "AHRS2") == 3)[-1]
+    assert s.attitude_rad == pytest.approx((2.5, 1.2, 0.0), abs=1e-6)
+    assert s.rates_rad_s == pytest.approx((0.0, 0.0, 0.0), abs=1e-6)
+
+
+def test_ahrs2_stands_in_only_while_no_other_attitude_is_fresh(
+        pair: tuple[MavlinkFeed, MotionSender], clock: FakeClock) -> None:
+    feed, sender = pair
+    lock(feed, sender)
+    sender.send(sender.attitude(1.0, (0.1, 0.0, 0.0), (0.01, 0.0, 0.0)))
+    ahrs2(sender, (0.3, 0.0, 0.0))
+    s = pump(feed, lambda: accepted(feed, "AHRS2") == 1)[-1]
+    assert s.attitude_source == "ATTITUDE" and s.attitude_rad[0] == pytest.approx(0.1)
+    clock.t += 0.3  # ATTITUDE 0.3 s old: still fresh
+    ahrs2(sender, (0.3, 0.0, 0.0))
+    s = pump(feed, lambda: accepted(feed, "AHRS2") == 2)[-1]
+    assert s.attitude_source == "ATTITUDE" and s.rates_rad_s == pytest.approx((0.01, 0, 0))
+    clock.t += 0.3  # 0.6 s: stale; AHRS2 kept the feed alive and now stands in
+    ahrs2(sender, (0.3, 0.0, 0.0))
+    s = pump(feed, lambda: accepted(feed, "AHRS2") == 3)[-1]
+    assert feed.ok and feed.loss_events == 0
+    assert s.attitude_source == "AHRS2" and s.attitude_rad[0] == pytest.approx(0.3)
+    assert s.rates_rad_s == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)  # it has not turned
+    assert s.specific_force_m_s2 == pytest.approx(gravity_specific_force(s.attitude_rad))
+    # The vehicle's attitude is back: it wins again at once.
+    sender.send(sender.attitude(1.7, (0.12, 0.0, 0.0), (0.02, 0.0, 0.0)))
+    s = pump(feed, lambda: accepted(feed) == 2)[-1]
+    assert s.attitude_source == "ATTITUDE" and s.attitude_rad[0] == pytest.approx(0.12)
+    seen = feed.summary()["attitude_sources_seen"]
+    assert seen["AHRS2"] == 1 and seen["ATTITUDE"] >= 3  # (the first two may share a poll)
+
+
+def test_landed_state_is_kept_and_put_on_every_sample(
+        pair: tuple[MavlinkFeed, MotionSender]) -> None:
+    feed, sender = pair
+    lock(feed, sender)
+    send_attitude(sender, 1.0)
+    s = pump(feed, lambda: accepted(feed) == 1)[-1]
+    assert s.landed is None and feed.summary()["landed"] is None
+    sender.send(sender.mav.extended_sys_state_encode(0, 1))  # on the ground
+    # Not motion: it makes no sample of its own.
+    assert pump(feed, lambda: accepted(feed, "EXTENDED_SYS_STATE") == 1) == []
+    send_attitude(sender, 1.1)
+    send_attitude(sender, 1.2)
+    samples = pump(feed, lambda: accepted(feed) == 3)
+    assert samples and all(s.landed is True for s in samples)
+    assert feed.summary()["landed"] is True
+    for k, (state, landed) in enumerate([(3, False), (2, False), (4, False), (1, True),
+                                         (0, None), (2, False)]):
+        sender.send(sender.mav.extended_sys_state_encode(0, state))
+        send_attitude(sender, 2.0 + k)
+        s = pump(feed, accepted_reaches(feed, 4 + k))[-1]
+        assert s.landed is landed, state
+    # Another system's landed state is not this vehicle's.
+    sender.send(sender.mav.extended_sys_state_encode(0, 1), system_id=9)
+    send_attitude(sender, 9.0)
+    s = pump(feed, lambda: accepted(feed) == 10)[-1]
+    assert s.landed is False and feed.drops["other_source"] == 1
+
+
+def test_a_hil_state_velocity_jump_is_refused_whole(
+        pair: tuple[MavlinkFeed, MotionSender]) -> None:
+    feed, sender = pair
+    lock(feed, sender)
+    hil_state(sender, 1.0, (0.1, 0.0, 0.0))
+    pump(feed, lambda: accepted(feed, "HIL_STATE_QUATERNION") == 1)
+    # 300 m/s in 0.1 s is 300 g: refused, attitude and all.
+    hil_state(sender, 1.1, (0.5, 0.0, 0.0), (30000, 0, 0))
+    pump(feed, lambda: feed.drops["absurd_accel"] == 1)
+    assert feed.drops["absurd_accel"] == 1 and accepted(feed, "HIL_STATE_QUATERNION") == 1
+    send_attitude(sender, 1.2, roll=0.2)
+    s = pump(feed, lambda: accepted(feed) == 1)[-1]
+    assert s.attitude_rad[0] == pytest.approx(0.2) and s.velocity_ned_m_s == (0.0, 0.0, 0.0)
