@@ -16,5 +16,6 @@ SECTIONS: dict[str, str] = {
     "gc": "hil.bench.gc",
     "mavlink": "hil.mavlink.bench",
     "legs": "hil.mavlink.benchlegs",
+    "attitude": "hil.mavlink.benchattitude",
     "firmware": "firmware_proto.target.bench",
 }
