@@ -68,7 +68,8 @@ def _align(t: Array, got: Array, want: Array) -> tuple[float, float, float, floa
     def err(lag: float) -> Array:
         shifted = np.column_stack([np.interp(t - lag, t, want[:, i]) for i in range(want.shape[1])])
         ok = t - lag >= t[0]
-        return np.abs(got - shifted)[ok].max(axis=1)
+        out: Array = np.abs(got - shifted)[ok].max(axis=1)
+        return out
 
     best = min(np.arange(0.0, MAX_LAG_S + 1e-9, 0.001), key=lambda lag: float(err(lag).max()))
     e = err(float(best))
