@@ -150,3 +150,19 @@ def test_section_figures(config: Config, platform: Platform) -> None:
     assert best is None or best in rates
     if best is not None:
         assert all(r["no_backlog"] for r in rows if r["rate_per_s"] <= best)
+
+
+def test_attitude_bench_measures_the_lag_and_the_clips(config: Config, platform: Platform) -> None:
+    """The attitude section on short flights: inside the workspace the setpoint follows the
+    vehicle's roll and pitch with no lag beyond its tick and within 0.2°; the turns flight
+    banks past the workspace and says so in clipped ticks."""
+    from hil.mavlink import benchattitude
+
+    calm = benchattitude.fly(config, platform, "turbulence", 8.0)
+    assert calm["ticks"] == 400 and calm["ticks_compared"] > 200
+    assert calm["lag_ms"] <= 20.0 and calm["max_err_deg"] < 0.2, calm
+    assert calm["clipped_ticks"] == 0
+    # Aligning can only help: the error at the best lag is never above the one at none.
+    assert calm["max_err_deg"] <= calm["max_err_deg_no_lag"] + 1e-12
+    turns = benchattitude.fly(config, platform, "turns", 40.0)
+    assert turns["vehicle_max_tilt_deg"] > 22.0 and turns["clipped_ticks"] > 0, turns
