@@ -1,8 +1,9 @@
 """``stewart-hil bench --only attitude``: ``follow --cueing attitude`` from sample to setpoint.
 
-Offline and stepped: feed-sim's ``turbulence`` (inside the workspace) and ``turns``
-(banks past it) profiles are flown for ``FLIGHT_S``; each tick one sample arrives,
-as from a vehicle at the tick rate, and goes through what ``follow`` runs for it:
+Offline and stepped: feed-sim's ``circuit`` (take-off, rotation, climb, the first
+25° turn), ``turbulence`` (inside the workspace) and ``turns`` (banks past it) are
+flown for ``FLIGHT_S``; each tick one sample arrives, as from a vehicle at the tick
+rate, and goes through what ``follow`` runs for it:
 the ``attitude`` profile's cue (:class:`MotionCue`), then :class:`LiveMotion`'s
 follower (jerk-limited, inside the workspace). Per flight:
 
@@ -37,7 +38,7 @@ Array = npt.NDArray[np.float64]
 
 RATE_HZ = 50.0
 FLIGHT_S = 60.0
-PROFILE_NAMES = ("turbulence", "turns")
+PROFILE_NAMES = ("circuit", "turbulence", "turns")
 MAX_LAG_S = 0.2
 SETTLE_S = 3.0  # past the ramp-in and the cue's fade-in
 

@@ -166,3 +166,16 @@ def test_attitude_bench_measures_the_lag_and_the_clips(config: Config, platform:
     assert calm["max_err_deg"] <= calm["max_err_deg_no_lag"] + 1e-12
     turns = benchattitude.fly(config, platform, "turns", 40.0)
     assert turns["vehicle_max_tilt_deg"] > 22.0 and turns["clipped_ticks"] > 0, turns
+
+
+def test_attitude_reproduction_on_feed_sims_circuit(config: Config, platform: Platform) -> None:
+    """``--cueing attitude`` on the circuit (standing, take-off roll, rotation to 8° nose up,
+    climb, level-off, into the first 25° bank), stepped through follow's cue and follower:
+    where the workspace allows, roll and pitch within 0.3° of the vehicle's; the bank past
+    the platform's tilt is clipped and counted."""
+    from hil.mavlink import benchattitude
+
+    r = benchattitude.fly(config, platform, "circuit", 64.0)
+    assert r["ticks_compared"] > 2500 and r["lag_ms"] <= 20.0, r
+    assert r["max_err_deg"] < 0.3 and r["rms_err_deg"] < 0.15, r
+    assert r["vehicle_max_tilt_deg"] > 22.0 and r["clipped_ticks"] > 0, r
