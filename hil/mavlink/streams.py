@@ -33,13 +33,13 @@ MAV_RESULT_IN_PROGRESS = 5
 
 # The REQUEST_DATA_STREAM group that carries each message on ArduPilot (the
 # STREAM_*_msgs tables of libraries/GCS_MAVLink): RAW_SENSORS has RAW_IMU and
-# SCALED_IMU2/3, EXTRA1 ATTITUDE, AHRS2 and the simulator's state, POSITION
-# LOCAL_POSITION_NED, EXTRA3 SYSTEM_TIME. A message not here is in no group:
-# only SET_MESSAGE_INTERVAL reaches it (PX4 ignores REQUEST_DATA_STREAM anyway).
+# SCALED_IMU2/3, EXTRA1 ATTITUDE and AHRS2, POSITION LOCAL_POSITION_NED, EXTRA3
+# SYSTEM_TIME. EXTRA1's simulator state is SIMSTATE (164, ArduPilot's dialect), not
+# the SIM_STATE (108) decoded here, which is in no group. A message not here is
+# reached only by SET_MESSAGE_INTERVAL (PX4 ignores REQUEST_DATA_STREAM anyway).
 DATA_STREAM_OF: dict[str, int] = {
     "ATTITUDE": mavlink2.MAV_DATA_STREAM_EXTRA1,
     "AHRS2": mavlink2.MAV_DATA_STREAM_EXTRA1,
-    "SIM_STATE": mavlink2.MAV_DATA_STREAM_EXTRA1,
     "RAW_IMU": mavlink2.MAV_DATA_STREAM_RAW_SENSORS,
     "SCALED_IMU2": mavlink2.MAV_DATA_STREAM_RAW_SENSORS,
     "LOCAL_POSITION_NED": mavlink2.MAV_DATA_STREAM_POSITION,
