@@ -46,6 +46,13 @@ duration_s = 2.0
 """
 
 
+# A reading's time is its SYNC's, known only so well: beside one busy loop per core (and a
+# hypervisor taking 20 % of the CPUs) the drives answer up to ~20 ms after it; over ten ticks
+# that is 10 % of the speed. The commanded speed is the exact check, this one the legs'.
+SPAN_TICKS = 10
+STAMP_SLACK_S = 0.020
+
+
 class Hiccups:
     """SIGSTOP a process for ``hold_s`` every ``every_s`` (from ``first_s``), until stopped."""
 
@@ -87,11 +94,10 @@ def _summary(out: Path) -> dict[str, Any]:
     return data
 
 
-def _measured_speed_m_s(out: Path, span: int = 5) -> float:
+def _measured_speed_m_s(out: Path, span: int = SPAN_TICKS) -> float:
     """The legs' fastest speed between fresh readings ``span`` ticks apart, by when each was
     really taken (the tick's time plus how late its SYNC went out: after a hold that is not
-    the nominal tick). Beside two busy loops a reading's time is off by up to ~6 ms (a 3-tick
-    span once gave 0.110 m/s): over five ticks that is 6 % of the speed."""
+    the nominal tick)."""
     with (out / "telemetry.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     seen: list[tuple[float, list[float]] | None] = []
@@ -113,11 +119,10 @@ def _check_completed(s: dict[str, Any], out: Path, code: int, err: str, hiccups:
     assert s["faults"] == [] and s["limit_violations"] == 0 and s["guard_refusals"] == 0
     # No leg over its speed across the resumes: commanded, and measured by the readings' times.
     assert s["peak_leg_speed_m_s"] <= 0.09 + 1e-9
-    # A reading is stamped with its SYNC's time, known to ~6 ms on a busy host. A drives'
-    # process held for h answers that SYNC up to h late, with the leg where it is by then:
-    # over a span of T the speed reads up to (1 + (h + 6 ms) / T) times too high.
-    span_s = 5 * 0.02
-    assert _measured_speed_m_s(out) <= 0.100 * (1.0 + (drives_held_s + 0.008) / span_s)
+    # A drives' process held for h answers a SYNC up to h late, with the leg where it is by
+    # then: over a span T the speed reads up to (1 + (h + slack) / T) times too high.
+    span_s = SPAN_TICKS * 0.02
+    assert _measured_speed_m_s(out) <= 0.100 * (1.0 + (drives_held_s + STAMP_SLACK_S) / span_s)
     # Tracking within its bound: one tick of leg travel past the latency alignment; and for a
     # held drives' process the same lateness as above: a SYNC answered h late shows the leg
     # where it is h later, up to the planner's leg speed times h ahead of the aligned command.
