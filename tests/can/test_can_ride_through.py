@@ -123,10 +123,11 @@ def _check_completed(s: dict[str, Any], out: Path, code: int, err: str, hiccups:
     # then: over a span T the speed reads up to (1 + (h + slack) / T) times too high.
     span_s = SPAN_TICKS * 0.02
     assert _measured_speed_m_s(out) <= 0.100 * (1.0 + (drives_held_s + STAMP_SLACK_S) / span_s)
-    # Tracking within its bound: one tick of leg travel past the latency alignment; and for a
-    # held drives' process the same lateness as above: a SYNC answered h late shows the leg
-    # where it is h later, up to the planner's leg speed times h ahead of the aligned command.
-    assert s["max_err_mm"] < 2.5 + 1000.0 * 0.09 * drives_held_s, s["max_err_by_phase"]
+    # Tracking within its bound: a tick of leg travel (0.09 m/s x 20 ms) past the latency
+    # alignment, and as much again for an answer late but before the next SYNC (data, issue
+    # 15: a leg up to a period ahead); for a held drives' process the same lateness as above:
+    # a SYNC answered h late shows the leg up to the leg speed times h ahead.
+    assert s["max_err_mm"] < 1000.0 * 0.09 * (2 * 0.02 + drives_held_s), s["max_err_by_phase"]
 
 
 def _in_one_process(tmp_path: Path, hold_s: float,

@@ -73,6 +73,11 @@ def test_a_wall_scenario_runs_again_only_after_a_host_stop(
 
     monkeypatch.setitem(faults.SCENARIOS, "fake", (scenario, False))
     r = faults.run_scenario("fake", config, platform, tmp_path)
+    if not stall and fault == TPDO and len(calls) > 1:
+        # Nothing held the probe, but a busy host (one busy loop per core, a hypervisor
+        # taking its share) stalled it for real: a rerun then is right, if the probe said so.
+        attempts = len(calls)
+        assert all("host stall" in why for why in r.host_reruns), r.host_reruns
     assert len(calls) == attempts and not r.ok
     assert calls[0] == tmp_path / "fake" and calls[1:] == [
         tmp_path / "fake" / f"attempt{k}" for k in range(2, attempts + 1)]

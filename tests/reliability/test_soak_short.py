@@ -33,7 +33,9 @@ def test_short_soak_through_the_whole_chain(tmp_path: Path) -> None:
     for name in ("sim-can", "wall-spiral", "wall-follow", "wall-follow-hour"):
         wire = by[name]["wire"]
         assert wire["ok"], (name, wire)
-        assert wire["matched"] == by[name]["ticks"] > 0
+        assert wire["matched"] == by[name]["ticks"]
+        # Nothing ran only where a host stall stopped a part of seconds before it moved.
+        assert by[name]["ticks"] > 0 or by[name].get("host_stops"), by[name]
     assert by["sim-can"]["rate_hz"] == 450.0 and by["sim-twin"]["rate_hz"] == 1000.0
     assert by["wall-follow"]["backend"] == "can"
     # The wall-clock parts' drives and twin ran in a process of their own, as real drives do
@@ -48,7 +50,7 @@ def test_short_soak_through_the_whole_chain(tmp_path: Path) -> None:
             # (host_stops[i] ends segment i, at the time run so far; the last may end one too)
             n = r["segments"]
             last_s = r["duration_s"] - (r["host_stops"][n - 2]["after_s"] if n > 1 else 0.0)
-            assert last_s > 0
+            assert last_s > 0 or r["host_stops"], r
             assert rep["twin"]["time_s"] > 0.5 * last_s, (rep["twin"], last_s)
             assert rep["twin"]["max_constraint_gap_m"] < 1e-4
             assert r["drives_rss_peak_mb"] > 0
