@@ -7,6 +7,7 @@ import bisect
 import csv
 import itertools
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -124,7 +125,11 @@ def test_run_test2_wall_clock(tmp_path: Path, channel: str) -> None:
     b = s["backend_summary"]
     assert s["clock"] == "wall" and b["lockstep"] is False and s["faults"] == []
     # A loaded machine may make the scheduler skip a late tick; each tick run is one cycle.
-    assert 600 <= s["ticks"] <= 627 and b["tpdo_missing"] == 0
+    # After a stall the motion resumes along a ramp and ends later by its delay (issue 15):
+    # those ticks come on top.
+    extra = math.ceil(s["motion_delay_s"] * s["rate_hz"]) + 1
+    assert 600 <= s["ticks"] <= 627 + extra, (s["ticks"], s["motion_delay_s"], s["resumes"])
+    assert b["tpdo_missing"] == 0
     _check_log(s, out, "can.asc")
     _check_tracking(s, out)
     assert s["max_err_mm"] < 1.5
