@@ -222,15 +222,10 @@ static void calibrate(void)
 
 static void stat_u32(const char *label, uint32_t v)
 {
-    char s[12];
-    unsigned i = sizeof s - 1u;
-    s[i] = '\0';
-    do {
-        s[--i] = (char)('0' + (char)(v % 10u));
-        v /= 10u;
-    } while (v != 0u && i > 0u);
+    char s[REPLAY_UDEC_LEN];
+    const char *text = replay_udec(v, s);
     board_stat(label, strlen(label));
-    board_stat(&s[i], strlen(&s[i]));
+    board_stat(text, strlen(text));
 }
 
 /* ------------------------------------------------------------------ main -- */

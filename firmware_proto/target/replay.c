@@ -113,16 +113,21 @@ static void out_hex(outbuf *o, uint32_t v, unsigned width)
     out_str(o, s);
 }
 
-static void out_udec(outbuf *o, uint32_t v)
+const char *replay_udec(uint32_t v, char buf[REPLAY_UDEC_LEN])
 {
-    char s[11];
-    unsigned i = sizeof s - 1u;
-    s[i] = '\0';
+    unsigned i = REPLAY_UDEC_LEN - 1u;
+    buf[i] = '\0';
     do {
-        s[--i] = (char)('0' + (char)(v % 10u));
+        buf[--i] = (char)('0' + (char)(v % 10u));
         v /= 10u;
     } while (v != 0u && i > 0u);
-    out_str(o, &s[i]);
+    return &buf[i];
+}
+
+static void out_udec(outbuf *o, uint32_t v)
+{
+    char s[REPLAY_UDEC_LEN];
+    out_str(o, replay_udec(v, s));
 }
 
 static void out_sdec(outbuf *o, int32_t v)

@@ -35,4 +35,8 @@ uint32_t board_call_end(uint32_t *stack_bytes);
  * INSNS = instructions executed by the call, STACK = bytes of stack it used. */
 long replay_run(void);
 
+/* v in decimal, written at the end of buf; returns where it starts (no printf on target). */
+#define REPLAY_UDEC_LEN 11u
+const char *replay_udec(uint32_t v, char buf[REPLAY_UDEC_LEN]);
+
 #endif
