@@ -11,7 +11,7 @@ from hil import realtime
 from hil.commands.common import config_and_platform, output_dir
 from hil.errors import EXIT_FAULT, EXIT_OK, InputError
 from hil.reliability import soakreport
-from hil.reliability.soak import plan_parts, run_part, soak_ok
+from hil.reliability.soak import part_timeout_s, plan_parts, run_part, soak_ok
 from hil.reliability.wallsoak import run_wall_part
 from hil.scheduler import check_rate
 
@@ -114,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
     results = []
     for part in parts:
         print(f"soak: {part.name} ...", flush=True)
-        timeout = (3.0 * args.sim_s if part.name.startswith("sim") else args.wall_s) + 300.0
+        timeout = part_timeout_s(part, args.sim_s)
         r = run_wall_part(part, timeout) if part.remake is not None else run_part(part, timeout)
         results.append(r)
         print("  " + _row(r), flush=True)

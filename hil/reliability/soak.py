@@ -343,6 +343,16 @@ def plan_parts(
     return parts
 
 
+def part_timeout_s(part: Part, sim_s: float) -> float:
+    """How long a part may run before it is killed: its own length and five minutes.
+
+    A simulated part runs faster than real time (up to 3× the simulated time is allowed);
+    a wall-clock part lasts its ``seconds`` (the hour part once got the ten-minute parts'
+    bound and was killed at 900 s)."""
+    length_s = 3.0 * sim_s if part.seconds is None else part.seconds
+    return length_s + 300.0
+
+
 def soak_ok(results: list[dict[str, Any]]) -> bool:
     for r in results:
         if r.get("exit_code") != 0 or r.get("limit_violations") != 0:

@@ -9,7 +9,7 @@ import pytest
 from hil.config import load_config
 from hil.geometry import Platform
 from hil.reliability import netns, soakreport
-from hil.reliability.soak import drives_ended_well, plan_parts, run_part, soak_ok
+from hil.reliability.soak import drives_ended_well, part_timeout_s, plan_parts, run_part, soak_ok
 from hil.reliability.wallsoak import run_wall_part
 
 
@@ -63,3 +63,17 @@ def test_short_soak_through_the_whole_chain(tmp_path: Path) -> None:
     assert [r.split(" | ")[0].lstrip("| ") for r in rows] == [p.name for p in parts]
     assert all(r.split(" | ")[-1].startswith("passed") for r in rows)
     assert f"{by['sim-can']['ticks']}/{by['sim-can']['ticks']} found once, lost 0" in rows[0]
+
+
+def test_each_part_is_bounded_by_its_own_length(tmp_path: Path) -> None:
+    """The hour part was once killed at 900 s: it had the ten-minute parts' bound."""
+    config = load_config()
+    platform = Platform.from_config(config)
+    parts = plan_parts(config, platform, tmp_path, sim_s=100.0, sim_rate_hz=1000.0,
+                       can_rate_hz=None, wall_s=600.0, wall_rate_hz=50.0, hour_s=3600.0)
+    bounds = {p.name: part_timeout_s(p, 100.0) for p in parts}
+    assert bounds == {"sim-can": 600.0, "sim-twin": 600.0, "wall-spiral": 600.0,
+                      "wall-follow": 600.0, "wall-follow-hour": 3900.0}
+    # the part a host stall cut short runs again with the time left, bounded by that
+    again = next(p for p in parts if p.name == "wall-follow-hour").remake
+    assert again is not None and part_timeout_s(again(1200.0, 2), 100.0) == 1500.0
