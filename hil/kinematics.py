@@ -284,3 +284,171 @@ def forward_kinematics(platform: Platform, lengths: object, guess: object | None
             f"these lengths do not close the platform{hint}"
         )
     return res.pose
+
+
+@dataclass(frozen=True)
+class LegFrames:
+    """Per pose and leg what the workspace check and the leg speeds share: :func:`leg_frames`.
+
+    Legs are the last axis. ``jac_t`` holds, per pose, the transpose of
+    :func:`twist_jacobian` with its rotational part divided by the platform's
+    characteristic length L, as :func:`condition_numbers` scales it: rows u_x,
+    u_y, u_z, then ((R·P_i) × u_i)/L.
+    """
+
+    rows: Array  # (N, 9, 6): jac_t, cos_base, cos_platform, length, one row each per leg
+    rates_to_omega: Array  # (N, 3, 3) L·E: ω·L = L·E·(roll, pitch, yaw rates), ω in the base frame
+
+    @property
+    def jac_t(self) -> Array:
+        """(N, 6, 6) the scaled twist Jacobian, transposed (legs in columns)."""
+        return self.rows[:, :6]
+
+    @property
+    def cos_base(self) -> Array:
+        """(N, 6) u_i · a_i: the leg to its home axis a_i, at the base."""
+        return self.rows[:, 6]
+
+    @property
+    def cos_platform(self) -> Array:
+        """(N, 6) (Rᵀu_i) · a_i: the same in the platform frame."""
+        return self.rows[:, 7]
+
+    @property
+    def length(self) -> Array:
+        """(N, 6) |l_i|."""
+        return self.rows[:, 8]
+
+    @property
+    def checked(self) -> Array:
+        """(N, 3, 6) what the workspace limits bound: cos_base, cos_platform, length."""
+        return self.rows[:, 6:]
+
+    @property
+    def unit(self) -> Array:
+        """(N, 3, 6) u_i = l_i / |l_i|."""
+        return self.jac_t[:, :3]
+
+    def leg_rates(self, velocities: Array) -> Array:
+        """(N, 6) signed l̇_i = u_i·ṗ + ((R·P_i) × u_i)·ω for pose velocities (N, 6):
+        ``pose_jacobian(...)[1] @ q̇`` to rounding, without the Jacobian's derivatives."""
+        n = velocities.shape[0]
+        twist = np.empty((n, 1, 6))  # (ṗ, L·ω) per pose
+        twist[:, 0, :3] = velocities[:, :3]
+        np.matmul(self.rates_to_omega, velocities[:, 3:, None], out=twist[:, :, 3:].transpose(0, 2, 1))
+        out: Array = (twist @ self.jac_t)[:, 0]
+        return out
+
+
+def leg_frames(platform: Platform, q: Array) -> LegFrames:
+    """:class:`LegFrames` of (N, 6) poses, which the caller has validated (``as_poses``).
+
+    The same quantities as ``twist_jacobian`` and ``hil.workspace.evaluate``'s
+    cones, to rounding, in about a dozen numpy calls whatever N (numpy's cost per
+    call, not the arithmetic, is what a tick's few poses pay): the follower's
+    per-tick path. Every entry of R is a sum of products of one of (1, cos, sin) of
+    each angle, and a leg l_i = R·P_i + p + (0, 0, h) − B_i adds p linearly; so
+    l_i, l_i·a_i, l_i·(R·a_i), (R·P_i) × l_i and the Euler rates' axes are,
+    for all poses at once, one matrix product of the products of those
+    triples (the few of the 27 that these use) and (1, x, y, z) with constant
+    coefficients (:func:`_frame_coefficients`). Dividing by |l_i| gives the
+    unit-vector quantities.
+    """
+    n = q.shape[0]
+    coefficients, used = _frame_coefficients(platform)
+    trig = np.ones((n, 13))
+    np.cos(q[:, 3:], out=trig[:, 1:9:3])
+    np.sin(q[:, 3:], out=trig[:, 2:9:3])
+    trig[:, 10:] = q[:, :3]
+    rot = (trig[:, 0:3, None] * trig[:, None, 3:6]).reshape(n, 9, 1) * trig[:, None, 6:9]
+    mono = rot.reshape(n, 27)[:, used, None] * trig[:, None, 9:]
+    big = mono.reshape(n, 4 * len(used)) @ coefficients
+    legs = big[:, :18].reshape(n, 3, 6)
+    rows = np.empty((n, 9, 6))
+    length = rows[:, 8]
+    np.sqrt(np.einsum("nci,nci->ni", legs, legs), out=length)
+    np.divide(big[:, :48].reshape(n, 8, 6), length[:, None, :], out=rows[:, :8])
+    return LegFrames(rows, big[:, 48:].reshape(n, 3, 3))
+
+
+def _elementary_coefficients(axis: int) -> Array:
+    """(3, 3, 3): the rotation about ``axis`` as coefficients of (1, cos, sin)."""
+    e = np.zeros((3, 3, 3))
+    a, b = [(1, 2), (2, 0), (0, 1)][axis]
+    e[axis, axis, 0] = 1.0
+    e[a, a, 1] = e[b, b, 1] = 1.0
+    e[b, a, 2] = 1.0
+    e[a, b, 2] = -1.0
+    return e
+
+
+def _rotation_coefficients(order: str) -> Array:
+    """(27, 3, 3): R as coefficients of trig[roll] ⊗ trig[pitch] ⊗ trig[yaw]."""
+    ex, ey, ez = (_elementary_coefficients(k) for k in range(3))
+    if order == "zyx":  # R = Rz·Ry·Rx
+        r = np.einsum("ikc,klb,lja->abcij", ez, ey, ex)
+    else:  # R = Rx·Ry·Rz
+        r = np.einsum("ika,klb,ljc->abcij", ex, ey, ez)
+    out: Array = r.reshape(27, 3, 3)
+    return out
+
+
+def _rate_axes(order: str) -> Array:
+    """(27, 3, 3): E with ω = E·(roll, pitch, yaw rates), as coefficients like R's."""
+    ex, ez = _elementary_coefficients(0), _elementary_coefficients(2)
+    unit = np.eye(3)
+    e = np.zeros((27, 3, 3))
+    if order == "zyx":
+        # ω = ψ̇ z + θ̇ Rz·y + φ̇ Rz·Ry·x
+        e[:, :, 0] = _rotation_coefficients(order)[:, :, 0]  # Rz·Ry·Rx·x = Rz·Ry·x
+        e[[0, 1, 2], :, 1] = np.einsum("ikc,k->ci", ez, unit[1])  # products 1·1·(1, c, s) of yaw
+        e[0, :, 2] = unit[2]
+    else:
+        # ω = φ̇ x + θ̇ Rx·y + ψ̇ Rx·Ry·z
+        e[0, :, 0] = unit[0]
+        e[[0, 9, 18], :, 1] = np.einsum("ika,k->ai", ex, unit[1])  # (1, c, s) of roll·1·1
+        e[:, :, 2] = _rotation_coefficients(order)[:, :, 2]  # Rx·Ry·Rz·z = Rx·Ry·z
+    return e
+
+
+def _frame_coefficients(platform: Platform) -> tuple[Array, npt.NDArray[np.intp]]:
+    """(4·M, 57) coefficients and the M products trig[roll]·trig[pitch]·trig[yaw] (of 27)
+    that they use: from those times (1, x, y, z) to l_i (3 × 6), ((R·P_i) × l_i)/L
+    (3 × 6), l_i·a_i (6), l_i·(R·a_i) (6) and L·E (3 × 3), rows of 6 legs (cached on the
+    platform)."""
+    cached: tuple[Array, npt.NDArray[np.intp]] | None = platform.__dict__.get("_frame_coefficients")
+    if cached is None:
+        r = _rotation_coefficients(platform.euler)  # (27, 3, 3)
+        arm = np.einsum("mij,kj->mik", r, platform.plat)  # (27, 3 xyz, 6 legs): R·P_i
+        rax = np.einsum("mij,kj->mik", r, platform.home_axis)  # R·a_i
+        const = (np.array([0.0, 0.0, platform.home_height_m]) - platform.base).T  # (3, 6)
+        one = np.zeros(27)
+        one[0] = 1.0  # the product 1·1·1
+        # l_i = R·P_i + (0, 0, h) − B_i + p: per (trig product m, pose factor f), (3, 6).
+        legs = np.zeros((27, 4, 3, 6))
+        legs[:, 0] = arm + one[:, None, None] * const
+        for k in range(3):
+            legs[0, 1 + k, k, :] = 1.0
+        # (R·P_i) × l_i is bilinear in R, so products of two trig terms would appear;
+        # but (R·P_i) × (R·P_i) = 0, leaving (R·P_i) × ((0, 0, h) − B_i + p): linear.
+        moment = np.zeros((27, 4, 3, 6))
+        moment[:, 0] = np.cross(arm, const[None], axis=1)
+        for k in range(3):
+            e = np.zeros(3)
+            e[k] = 1.0
+            moment[:, 1 + k] = np.cross(arm, e[None, :, None], axis=1)
+        moment /= platform.char_length_m
+        # l_i·a_i and l_i·(R·a_i) = P_i·a_i + ((0, 0, h) − B_i + p)·(R·a_i) (R is orthogonal).
+        dot_base = np.einsum("mfci,ic->mfi", legs, platform.home_axis)
+        dot_plat = np.zeros((27, 4, 6))
+        dot_plat[:, 0] = (np.einsum("ij,ij->i", platform.plat, platform.home_axis)[None] * one[:, None]
+                          + np.einsum("mci,ci->mi", rax, const))
+        dot_plat[:, 1:] = rax
+        rates = np.zeros((27, 4, 9))
+        rates[:, 0] = _rate_axes(platform.euler).reshape(27, 9) * platform.char_length_m
+        blocks = [legs.reshape(27, 4, 18), moment.reshape(27, 4, 18), dot_base, dot_plat, rates]
+        table = np.concatenate(blocks, axis=2)
+        used = np.flatnonzero(np.abs(table).reshape(27, -1).sum(axis=1) > 0)
+        cached = (np.ascontiguousarray(table[used].reshape(4 * len(used), 57)), used)
+        object.__setattr__(platform, "_frame_coefficients", cached)
+    return cached

@@ -3,6 +3,9 @@
 :func:`evaluate` is vectorized over whole trajectories and returns margins for
 every pose and leg; :func:`violations` turns them into records naming the
 leg, quantity, value, limit and margin. A margin < 0 is a violation.
+:func:`reachable` (and :class:`Reachability`, which keeps its SVD references
+between calls) gives ``evaluate(...).ok`` alone, without an SVD per pose: the
+follower's per-tick path.
 """
 
 from __future__ import annotations
@@ -15,13 +18,21 @@ import numpy.typing as npt
 
 from hil.errors import WorkspaceError
 from hil.geometry import Platform
-from hil.kinematics import as_poses, inverse_kinematics, leg_vectors, twist_jacobian
+from hil.kinematics import LegFrames, as_poses, inverse_kinematics, leg_frames, leg_vectors, twist_jacobian
 from hil.rotation import rotation_matrices
 
 Array = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
 
 # Home is exactly the retracted end stop, so float noise there is not a violation.
 STROKE_TOLERANCE_M = 1e-9
+# The fast path's values differ from evaluate's by rounding (~1e-15): a margin it finds
+# within this of zero (metres, cosines, singular values alike) is left to evaluate, so
+# every decision it takes itself is evaluate's.
+DECISION_GUARD = 1e-9
+# Reachability keeps this many SVD references: a follower going round the same region
+# then takes no more SVDs (the planner bench's 2000-tick circle takes 3).
+REFERENCES_KEPT = 16
 
 
 @dataclass(frozen=True)
@@ -200,3 +211,112 @@ def first_violation_one(platform: Platform, pose: list[float]) -> Violation | No
         return Violation(0, None, "condition", cond, platform.max_condition,
                          platform.max_condition - cond, "")
     return None
+
+
+class Reachability:
+    """``evaluate(platform, poses).ok``, exactly, for a fraction of the cost.
+
+    Strokes and cones are compared on the same geometry as :func:`evaluate`
+    (``hil.kinematics.leg_frames``; the cones as cosines, so no arccos); a
+    pose with any margin within ``DECISION_GUARD`` of zero is left to
+    :func:`evaluate` itself. The condition number needs no SVD per pose: by
+    Weyl's inequality |σ_i(A) − σ_i(B)| ≤ ‖A − B‖₂ ≤ ‖A − B‖_F, so with the
+    singular values of a reference pose's Jacobian, cond ≤ (σmax₀ + d)/(σmin₀ − d)
+    at every pose whose Jacobian is d away (Frobenius), which is within
+    ``max_condition`` C while d ≤ (C·σmin₀ − σmax₀)/(1 + C). A pose farther
+    than that from every kept reference gets a new one (one SVD), and if that
+    does not clear it either, :func:`evaluate`. References are kept between
+    calls (the last ``REFERENCES_KEPT``): they change what costs an SVD,
+    never a result.
+    """
+
+    def __init__(self, platform: Platform) -> None:
+        self.platform = platform
+        # Per leg: cos of the base cone, of the platform cone, and the leg length, each
+        # between these bounds (the cosines have no upper one).
+        self._low = np.array([[math.cos(platform.base_cone_rad)] * 6,
+                              [math.cos(platform.platform_cone_rad)] * 6,
+                              platform.home_leg_m - STROKE_TOLERANCE_M])
+        self._high = np.array([[math.inf] * 6, [math.inf] * 6,
+                               platform.home_leg_m + (platform.stroke_m + STROKE_TOLERANCE_M)])
+        # Jacobianᵀ of each reference pose, and the largest d² each clears.
+        self._refs = np.empty((0, 6, 6))
+        self._radius2 = np.empty(0)
+        self.svds = 0  # reference SVDs taken
+        self.fallbacks = 0  # poses left to evaluate
+
+    def _margins(self, f: LegFrames) -> Array:
+        """(N, 3, 6) the cone (cosine) and stroke (m) margins of every leg."""
+        x = f.checked
+        out: Array = np.minimum(x - self._low, self._high - x)
+        return out
+
+    def _reference(self, jt: Array) -> None:
+        """Keep a new reference at the pose of Jacobianᵀ ``jt`` (6, 6): one SVD."""
+        sv = np.linalg.svd(jt, compute_uv=False)
+        c = self.platform.max_condition
+        reach = (c * float(sv[-1]) - float(sv[0])) / (1.0 + c) - DECISION_GUARD
+        radius2 = reach * reach if reach > 0.0 else -1.0
+        if len(self._refs) < REFERENCES_KEPT:
+            self._refs = np.concatenate([self._refs, jt[None]])
+            self._radius2 = np.append(self._radius2, radius2)
+        else:  # the oldest goes
+            slot = self.svds % REFERENCES_KEPT
+            self._refs[slot] = jt
+            self._radius2[slot] = radius2
+        self.svds += 1
+
+    def _clears(self, jt: Array) -> BoolArray:
+        """(N,) whether Weyl's bound around some kept reference keeps each pose's
+        condition number within the limit."""
+        diff = jt[:, None] - self._refs[None]
+        d2 = np.einsum("nkij,nkij->nk", diff, diff)
+        out: BoolArray = (d2 <= self._radius2).any(axis=1)
+        return out
+
+    def _decide(self, q: Array, f: LegFrames, margin: Array) -> BoolArray:
+        """(N,) the decision for every pose, given its smallest stroke or cone ``margin``."""
+        good = margin > DECISION_GUARD
+        rows = np.flatnonzero(good)
+        if rows.size:
+            jt = f.jac_t[rows]
+            clear = self._clears(jt)
+            if not clear.all():
+                rest = np.flatnonzero(~clear)
+                self._reference(jt[rest[len(rest) // 2]])
+                clear[rest] = self._clears(jt[rest])
+            good[rows] = clear
+        unsure = np.flatnonzero(~good & (margin >= -DECISION_GUARD))
+        if unsure.size:
+            self.fallbacks += int(unsure.size)
+            good[unsure] = evaluate(self.platform, q[unsure]).ok
+        return good
+
+    def ok(self, poses: object, frames: LegFrames | None = None) -> BoolArray:
+        """(N,) exactly ``evaluate(platform, poses).ok``; ``frames`` if already made for ``poses``."""
+        q = as_poses(poses)
+        f = leg_frames(self.platform, q) if frames is None else frames
+        margin = self._margins(f).min(axis=(1, 2))
+        if float(margin.min()) > DECISION_GUARD:
+            clear = self._clears(f.jac_t)
+            if bool(clear.all()):
+                return clear
+        return self._decide(q, f, margin)
+
+    def all_ok(self, poses: object, frames: LegFrames | None = None) -> bool:
+        """``bool(evaluate(platform, poses).ok.all())``, stopping at the first sure violation."""
+        q = as_poses(poses)
+        f = leg_frames(self.platform, q) if frames is None else frames
+        margins = self._margins(f)
+        low = float(margins.min())
+        if low < -DECISION_GUARD:
+            return False
+        # The usual case: every pose clear by a margin and by the kept reference.
+        if low > DECISION_GUARD and bool(self._clears(f.jac_t).all()):
+            return True
+        return bool(self._decide(q, f, margins.min(axis=(1, 2))).all())
+
+
+def reachable(platform: Platform, poses: object) -> BoolArray:
+    """(N,) bools, exactly ``evaluate(platform, poses).ok`` (see :class:`Reachability`)."""
+    return Reachability(platform).ok(poses)

@@ -5,7 +5,11 @@
 * the follower on a 30 mm, 0.5 Hz circle (with 0.1 rad of yaw), fed positions
   only (the timed run) and full states: jumps, modes, and after start-up the
   peak output jerk against the target's (the worst coordinate's ratio) and the
-  tracking error,
+  tracking error; beside it, on the same ticks and alternating which goes
+  first, the follower as it was before its stop check was made cheap
+  (``trajectories.bench_reference``), so the speed-up is measured in one run,
+  with the largest difference between the two followers' states and whether
+  their counters agree,
 * the paper's method (leg lengths stepped linearly at 50 Hz) against this
   planner on ``test2``: peak leg speed, acceleration and jerk by finite
   differences of the commanded leg lengths at the same 50 Hz.
@@ -21,6 +25,7 @@ import numpy as np
 
 from hil.geometry import Platform
 from hil.kinematics import inverse_kinematics
+from trajectories.bench_reference import ReferenceFollower
 from trajectories.library import build, shipped_sequence
 from trajectories.paper_method import leg_rates, linear_leg_steps
 from trajectories.planner import plan_move
@@ -29,6 +34,8 @@ from trajectories.streaming import Follower
 BENCH_SEED = 20240603
 # Ticks of start-up (from rest onto the moving target) left out of the follower's figures.
 FOLLOW_SETTLE_TICKS = 100
+# The product follower and the reference take turns over this many ticks at a time.
+FOLLOW_BLOCK_TICKS = 50
 
 
 def _percentiles_us(samples_ns: list[int]) -> dict[str, float]:
@@ -59,29 +66,46 @@ def _circle(neutral: np.ndarray[Any, Any], t: float) -> tuple[np.ndarray[Any, An
     return pos, vel, acc
 
 
+def _counters(f: Follower | ReferenceFollower) -> tuple[Any, ...]:
+    return f.jumps, f.clamped, f.braked, f.mode_counts
+
+
 def _follow(
     config: Any, platform: Platform, ticks: int, rate_hz: float, *, with_state: bool
 ) -> dict[str, Any]:
     neutral = platform.neutral_pose
     follower = Follower(config, platform, rate_hz, neutral)
-    follow_ns = []
-    out, aims = [], []
-    for k in range(ticks):
-        pos, vel, acc = _circle(neutral, k / rate_hz)
-        t0 = time.perf_counter_ns()
-        state = follower.update(pos, vel, acc) if with_state else follower.update(pos)
-        follow_ns.append(time.perf_counter_ns() - t0)
-        out.append(state[0])
-        aims.append(_circle(neutral, (k + 1) / rate_hz)[0])
+    reference = ReferenceFollower(config, platform, rate_hz, neutral)
+    feed = [_circle(neutral, k / rate_hz) for k in range(ticks)]
+    args = [f if with_state else f[:1] for f in feed]
+    follow_ns: list[int] = []
+    reference_ns: list[int] = []
+    states: list[tuple[np.ndarray[Any, Any], ...]] = []
+    ref_states: list[tuple[np.ndarray[Any, Any], ...]] = []
+    # The two take turns, a block of ticks each over the same ticks: each runs as it
+    # would alone (tick by tick, each would find the caches full of the other's data),
+    # and a slow spell of the host falls on both alike.
+    for start in range(0, ticks, FOLLOW_BLOCK_TICKS):
+        block = args[start:start + FOLLOW_BLOCK_TICKS]
+        for f, times, sink in ((follower, follow_ns, states), (reference, reference_ns, ref_states)):
+            for a in block:
+                t0 = time.perf_counter_ns()
+                state = f.update(*a)
+                times.append(time.perf_counter_ns() - t0)
+                sink.append(state)
+    diff = max(float(np.abs(x - y).max())
+               for s, r in zip(states, ref_states, strict=True) for x, y in zip(s, r, strict=True))
+    aims = [_circle(neutral, (k + 1) / rate_hz)[0] for k in range(ticks)]
     settle = min(FOLLOW_SETTLE_TICKS, ticks // 2)  # a short run keeps half of itself
-    poses = np.array(out)[settle:]
+    poses = np.array([s[0] for s in states])[settle:]
     target = np.array(aims)[settle:]
     j_out = np.abs(np.diff(poses, 3, axis=0)).max(axis=0) * rate_hz**3
     j_target = np.abs(np.diff(target, 3, axis=0)).max(axis=0) * rate_hz**3
     moving = j_target > 0
     err = np.abs(poses - target).max(axis=0)
+    new, ref = _percentiles_us(follow_ns), _percentiles_us(reference_ns)
     return {
-        **_percentiles_us(follow_ns),
+        **new,
         "jumps": follower.jumps,
         "modes": dict(follower.mode_counts),
         "peak_jerk_vs_target": float((j_out[moving] / j_target[moving]).max()),
@@ -89,6 +113,11 @@ def _follow(
         "target_peak_yaw_jerk_rad_s3": float(j_target[5]),
         "max_error_mm": float(err[:3].max() * 1000.0),
         "max_error_mrad": float(err[3:].max() * 1000.0),
+        "reference": ref,
+        "speedup_p50": ref["p50"] / new["p50"],
+        "speedup_p99": ref["p99"] / new["p99"],
+        "max_state_diff_vs_reference": diff,
+        "counters_match_reference": _counters(follower) == _counters(reference),
     }
 
 

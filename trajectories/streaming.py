@@ -36,10 +36,17 @@ more than ``GOVERN_FRACTION`` of the limit, the tick instead glides
 (``Tracker.glide``) toward the velocity the follower wants, scaled as a whole
 until it fits the legs (``legspeed.aim``): mode ``govern``. The glide's state
 is checked the same way, and braking stays the last resort.
+
+These checks are most of a tick's work; ``trajectories.stopcheck`` makes them
+cheap (one fused kinematics pass over the stop's samples, no SVD per sample)
+while deciding every one exactly as ``hil.workspace.evaluate`` and
+``trajectories.legspeed.leg_speeds`` do, so the follower flies as it did with
+them (``trajectories.bench_reference``, tests/trajectories/test_follower_fast.py).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -47,10 +54,11 @@ import numpy.typing as npt
 
 from hil.errors import PlanningError
 from hil.geometry import Platform
-from hil.workspace import evaluate, require_reachable
-from trajectories.legspeed import aim, leg_speeds
+from hil.workspace import BoolArray, Reachability, require_reachable
+from trajectories.legspeed import aim
 from trajectories.planner import DOFS, check_rate, finite_vector
 from trajectories.relative import MIN_TICKS, RelativePlanner
+from trajectories.stopcheck import StopCheck
 from trajectories.tracking import Tracker
 from trajectories.trajectory import State, state_at
 
@@ -58,32 +66,39 @@ Array = npt.NDArray[np.float64]
 
 # Two rounds of this many scale factors find the boundary to 1/CLAMP_POINTS² of the way.
 CLAMP_POINTS = 32
-# A stop is checked at this many points per tick of its duration (and at its end), up to
-# BRAKE_MAX_POINTS: a stop at these speeds moves well under a millimetre between points.
-BRAKE_POINTS_PER_TICK = 2
-BRAKE_MAX_POINTS = 64
 # While governing, the aim puts the most-loaded leg at this fraction of the limit:
 # close enough to use the legs, far enough that the glide's approach rarely has
 # to be braked.
 GOVERN_FRACTION = 0.95
 
 
-def clamp_to_workspace(platform: Platform, start: Array, target: Array) -> tuple[Array, bool]:
+def clamp_to_workspace(
+    platform: Platform, start: Array, target: Array, reach: Reachability | None = None
+) -> tuple[Array, bool]:
     """``target`` if reachable, else the last reachable pose on the line from ``start``.
 
-    ``start`` must be reachable. The line is searched on a grid of scale
-    factors, then again between the last good and first bad factor.
+    ``start`` must be reachable. Reachable is ``evaluate(...).ok``, asked of
+    ``reach`` (a follower keeps one: its SVD references follow it).
     """
-    if bool(evaluate(platform, target).ok[0]):
+    ok_of = (reach or Reachability(platform)).ok
+    if bool(ok_of(target[None, :])[0]):
         return target, False
+    return clamp_line(start, target, ok_of), True
+
+
+def clamp_line(start: Array, target: Array, ok_of: Callable[[Array], BoolArray]) -> Array:
+    """The last pose ``ok_of`` finds reachable on the line from ``start`` (reachable) to
+    ``target`` (not): a grid of scale factors, then again between the last good and the
+    first bad factor."""
     lo, hi = 0.0, 1.0
     for _ in range(2):
         s = np.linspace(lo, hi, CLAMP_POINTS + 1)
-        ok = evaluate(platform, start[None, :] + s[:, None] * (target - start)[None, :]).ok
+        ok = ok_of(start[None, :] + s[:, None] * (target - start)[None, :])
         bad = np.flatnonzero(np.logical_not(ok))
         first_bad = int(bad[0]) if bad.size else CLAMP_POINTS
         lo, hi = float(s[max(first_bad - 1, 0)]), float(s[first_bad])
-    return start + lo * (target - start), True
+    out: Array = start + lo * (target - start)
+    return out
 
 
 class Follower:
@@ -127,6 +142,7 @@ class Follower:
         )
         self.jump_ticks = jump_ticks  # validated by Tracker
         self.relative = RelativePlanner(config.planner, rate_hz)
+        self.stops = StopCheck(platform, self.tracker, self.max_leg_speed_m_s)
         pose = finite_vector(initial_pose, "initial pose")
         require_reachable(platform, pose)
         self.pose = pose
@@ -146,16 +162,9 @@ class Follower:
 
     def can_stop_inside(self, state: State) -> bool:
         """Whether the hardest stop from ``state`` keeps every pose on the way reachable
-        and every leg within its speed limit (``state`` itself is the stop's first sample)."""
-        traj = self.tracker.brake(state).traj
-        n = int(min(BRAKE_MAX_POINTS, np.ceil(traj.duration / self.dt * BRAKE_POINTS_PER_TICK) + 1))
-        ts = np.linspace(0.0, traj.duration, max(n, 2))
-        samples = [traj.at_time(float(t)) for t in ts]
-        poses = np.array([x[0] for x in samples])
-        if not bool(evaluate(self.platform, poses).ok.all()):
-            return False
-        speeds = leg_speeds(self.platform, poses, np.array([x[1] for x in samples]))
-        return bool(speeds.max() <= self.max_leg_speed_m_s)
+        and every leg within its speed limit (``state`` itself is the stop's first sample):
+        ``trajectories.stopcheck``."""
+        return self.stops.can_stop_inside(state)
 
     @property
     def state(self) -> State:
@@ -223,22 +232,47 @@ class Follower:
             pos = pos + vel * self.dt + 0.5 * acc * self.dt**2
             vel = vel + acc * self.dt
         here = (self.pose, self.vel, self.acc)
-        reachable, was_clamped = clamp_to_workspace(self.platform, self.pose, pos)
-        promise: float | None = None
-        if was_clamped:
-            self.clamped += 1
-            step = self.tracker.rest(here, reachable)
-            nxt, mode = state_at(step.traj, self.dt), step.mode
-        else:
-            nxt, mode, promise = self._follow(here, (pos, vel, acc))
-        safe: bool | None = None  # whether ``nxt`` can stop within the limits; None: not checked
-        if self.govern and not was_clamped:
-            want = self.tracker.pull(here, (pos, vel, acc))
+        target = (pos, vel, acc)
+        # The plan toward the target comes before the check that the target is
+        # reachable, so that the check can share one batch with the stop from the
+        # plan's state (``StopCheck``): every tick that follows the target asks for
+        # that stop anyway, unless it is still governing. Planning has no effect but
+        # the jump count, which is put back if the target is out of reach.
+        jumps = self.jumps
+        failure: PlanningError | None = None
+        try:
+            followed: tuple[State, str, float | None] | None = self._follow(here, target)
+        except PlanningError as exc:
+            followed, failure = None, exc
+        want = fitted = None
+        still = False
+        if self.govern:
+            want = self.tracker.pull(here, target)
             # Governing goes on while the target asks the legs for too much, not just
             # until one plan passes: leaving at once would brake and govern by turns.
             fitted = self._fit(want) if self.last_mode == "govern" else None
             still = fitted is not None and fitted[1] > GOVERN_FRACTION * self.max_leg_speed_m_s
-            if still or not (safe := self.can_stop_inside(nxt)):
+        safe: bool | None = None  # whether ``nxt`` can stop within the limits; None: not checked
+        reach = self.stops.reach
+        if followed is not None and not still:
+            both = self.stops.can_stop_inside(followed[0], also=pos)
+            in_reach = both or bool(reach.ok(pos[None, :])[0])
+            safe = both if in_reach else None
+        else:
+            in_reach = bool(reach.ok(pos[None, :])[0])
+        promise: float | None = None
+        if not in_reach:
+            self.jumps = jumps
+            self.clamped += 1
+            step = self.tracker.rest(here, clamp_line(self.pose, pos, reach.ok))
+            nxt, mode = state_at(step.traj, self.dt), step.mode
+        else:
+            if followed is None:
+                assert failure is not None
+                raise failure
+            nxt, mode, promise = followed
+            if self.govern and (still or not safe):
+                assert want is not None
                 glide = self._glide(here, (fitted or self._fit(want))[0])
                 if glide is not None:
                     nxt, mode, promise, safe = glide, "govern", None, None
