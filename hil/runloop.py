@@ -19,6 +19,7 @@ import json
 import logging
 import math
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -204,6 +205,41 @@ class Runner:
             self._add_dynamics(*traj.sample_many(times))
         return True
 
+    def _prepare(self, start_pose: np.ndarray, fb: Feedback,
+                 period: float) -> tuple[MotionSource, bool, Feedback]:
+        """The motion source from the start pose and its model forces, with the legs held.
+
+        Planning a long run (the spiral repeated for ten minutes) takes longer than a
+        drive's RPDO time-out (five periods), and a drive not written to that long
+        faults (0x8250): so where the backend has such a limit, the planning runs in a
+        thread while this one writes the start pose, through the guard, once a period.
+        """
+        def work() -> tuple[MotionSource, bool]:
+            source = self.source_factory(start_pose)
+            return source, self._plan_dynamics(source)
+
+        if self.backend.idle_limit_s() is None:
+            return (*work(), fb)
+        hold = self._command(0.0, [float(v) for v in start_pose], [0.0] * 6)
+        t0 = self.clock.now()
+        held = 0
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="plan") as pool:
+            job = pool.submit(work)
+            while True:
+                try:
+                    source, planned = job.result(timeout=max(0.0, t0 + (held + 1) * period
+                                                             - self.clock.now()))
+                    break
+                except TimeoutError:
+                    pass
+                self.backend.write(hold)
+                fb = self.backend.read()
+                held += 1
+        if held:
+            self.events.append(f"planned for {self.clock.now() - t0:.2f} s after enable, "
+                               f"the legs held meanwhile ({held} cycles)")
+        return source, planned, fb
+
     # -- the run ----------------------------------------------------------------------------
     def run(self) -> RunResult:
         with realtime.frozen_heap() as pauses:
@@ -232,9 +268,8 @@ class Runner:
             start_pose = self._measured_pose(fb, None)
             if start_pose is None:
                 raise StewartError("the measured legs at enable give no pose (FK did not converge)")
-            source = self.source_factory(start_pose)
+            source, planned, fb = self._prepare(start_pose, fb, period)
             self._source = source
-            planned = self._plan_dynamics(source)
             meas_guess: np.ndarray | None = start_pose
             state = (start_pose, np.zeros(6), np.zeros(6))
             prev_fb: Feedback | None = fb

@@ -75,6 +75,13 @@ class Backend(abc.ABC):
         """Backend-specific figures for summary.json (bus load, saturation...)."""
         return {}
 
+    def idle_limit_s(self) -> float | None:
+        """How long the backend may go without a write once enabled before its hardware
+        stops by itself (a drive's RPDO time-out), or None: no limit. Longer work between
+        enable and the first tick (planning a long run) is done with the legs held by
+        writes at this rate (``Runner``)."""
+        return None
+
     def latency_s(self, period_s: float) -> float:
         """How far measured positions trail the command (tracking error is taken against
         the command this long ago). One tick by default: a drive latches a setpoint at

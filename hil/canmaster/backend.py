@@ -409,6 +409,12 @@ class CanBackend(Backend):
         # enable, seen beside two busy loops in the emulated vcan VM, gave "no pose").
         return self._feedback(self._t_s, held=True)
 
+    def idle_limit_s(self) -> float | None:
+        """The drives' RPDO time-out set at bring-up (lockstep: time waits for the master)."""
+        if self.lockstep or self.cfg.rpdo_timeout_periods <= 0:
+            return None
+        return self.cfg.rpdo_timeout_periods * self.period_s
+
     def _home_and_switch(self, cycle: Cycle, pace: power.Pace) -> None:
         """CiA 402 homing of the drives that need it (the others held where they are), then
         each back to CSP, its mode read back, held at the position homing left it at: which
