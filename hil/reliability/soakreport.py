@@ -23,6 +23,7 @@ _WHAT = {
     "sim-twin": "the twin alone",
     "wall-spiral": "spiral, drives + twin",
     "wall-follow": "MAVLink feed with turbulence, drives + twin",
+    "wall-follow-hour": "MAVLink feed, feed-sim's circuit (take-off, climb, turns), drives + twin",
 }
 
 
