@@ -114,9 +114,15 @@ def test_socketcan_vcan0_two_processes(tmp_path: Path) -> None:
     # and drives that advance their time every 10 ms instead of every 1 ms.
     # At 5 Hz a leg moves up to 20 mm per tick: the following error window must be wider.
     # One period (200 ms) is older than the 100 ms default bound on a reading's age.
-    cfg.write_text("[can]\ntpdo_timeout_periods = 0.9\nheartbeat_timeout_s = 1.0\n"
+    # Beside a busy loop per host core the emulated guest ran 2.6 times slower still and
+    # one drive timed out on its RPDOs (0x8250, 5 periods = 1 s): the drives' RPDO time-out,
+    # the heartbeat and the scheduler's stall bound allow 3 s. The test is of the kernel's
+    # socketcan path, not of timing.
+    cfg.write_text("[can]\ntpdo_timeout_periods = 0.9\nheartbeat_timeout_s = 3.0\n"
                    "bootup_timeout_s = 30.0\nsdo_timeout_s = 2.0\nfollowing_error_window_m = 0.04\n"
-                   "feedback_max_age_s = 1.0\n")
+                   "feedback_max_age_s = 3.0\nrpdo_timeout_periods = 15.0\ntpdo_miss_cycles = 10\n"
+                   "tpdo_leak_limit = 40\n"
+                   "[scheduler]\nmax_stall_s = 1.5\n")
     servos = subprocess.Popen([sys.executable, "-m", "hil.cli", "servos", "--interface", "socketcan",
                                "--channel", "vcan0", "--tick-ms", "10", "--duration", "300"],
                               cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
