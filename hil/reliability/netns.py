@@ -61,7 +61,10 @@ def _start(argv: list[str], log: Path) -> tuple[subprocess.Popen[bytes], Path]:
     """Start a peer, its output in ``log`` and its pid beside it (``.pid``) for a sampler."""
     with log.open("wb") as fh:
         proc = subprocess.Popen(argv, stdout=fh, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent)
-    log.with_suffix(".pid").write_text(f"{proc.pid}\n")
+    # Written aside and renamed: a sampler waiting for the file never reads it empty.
+    part = log.with_suffix(".pid.part")
+    part.write_text(f"{proc.pid}\n")
+    part.replace(log.with_suffix(".pid"))
     return proc, log
 
 
