@@ -82,18 +82,23 @@ class DriveGroup:
     # -- frames -------------------------------------------------------------
     def _emit(self, out: Iterable[tuple[int, Frame]]) -> None:
         queue = deque(out)
-        rounds = 0
-        while queue and rounds < _MAX_ROUND:
-            rounds += 1
-            sender, frame = queue.popleft()
-            try:
-                self.bus.send(to_message(frame))
-            except can.CanError:
-                self.send_errors += 1
+        sent = 0
+        while queue and sent < _MAX_ROUND:
+            # All the frames the drives have ready go out before any is looped back to the
+            # others, as six controllers' transmit buffers fill at once: the sixth TPDO of a
+            # SYNC is not held behind 25 deliveries of the first five (which no drive uses).
+            batch = [queue.popleft() for _ in range(min(len(queue), _MAX_ROUND - sent))]
+            sent += len(batch)
+            for _, frame in batch:
+                try:
+                    self.bus.send(to_message(frame))
+                except can.CanError:
+                    self.send_errors += 1
             if self.loopback:
-                for n, d in self.drives.items():
-                    if n != sender:
-                        queue.extend((n, f) for f in d.receive(frame))
+                for sender, frame in batch:
+                    for n, d in self.drives.items():
+                        if n != sender:
+                            queue.extend((n, f) for f in d.receive(frame))
 
     def deliver(self, frame: Frame) -> None:
         """A frame from the bus reaches every drive (as on a real wire)."""

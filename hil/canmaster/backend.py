@@ -61,6 +61,7 @@ log = logging.getLogger(__name__)
 
 _TRUE = ("1", "true", "yes", "on")
 _SWITCH_INTERVAL_S = 0.0002
+_DRAIN_LIMIT = 256  # frames taken at most before a tick: a flood must not hold the cycle
 
 
 def _flag(value: Any) -> bool:
@@ -403,6 +404,7 @@ class CanBackend(Backend):
         self._sent = dict(zip(self.ids, held, strict=True))
         self._ramping = True
         self._state = "enabled"
+        self._receive_in_cycle(True)
         self._twin_snapshot("start")
         # The legs are held still here: a node that missed the hold's last SYNC is where its
         # answer one tick before said (the run's start pose needs all six; a stale leg at
@@ -413,7 +415,7 @@ class CanBackend(Backend):
         """The drives' RPDO time-out set at bring-up (lockstep: time waits for the master)."""
         if self.lockstep or self.cfg.rpdo_timeout_periods <= 0:
             return None
-        return self.cfg.rpdo_timeout_periods * self.period_s
+        return float(self.cfg.rpdo_timeout_periods) * self.period_s
 
     def _home_and_switch(self, cycle: Cycle, pace: power.Pace) -> None:
         """CiA 402 homing of the drives that need it (the others held where they are), then
@@ -535,10 +537,28 @@ class CanBackend(Backend):
         self._state = "faulted"
 
     # -- shutdown --------------------------------------------------------------------------------
+    def _receive_in_cycle(self, on: bool) -> None:
+        """Wall clock: the run's cycle receives its answers in its own thread (on), or
+        canopen's notifier thread does (off: bring-up and shutdown, whose SDO transfers
+        wait on it). The notifier stops within its 50 ms cycle, between enable and the
+        run; frames meanwhile wait in the interface's queue."""
+        net, cycle = self.network, self.cycle
+        if self.lockstep or net is None or cycle is None or (cycle.receiver is not None) == on:
+            return
+        if on:
+            net.stop_notifier()
+            cycle.pump = lambda: net.pump(_DRAIN_LIMIT)
+            cycle.receiver = net.receive_one
+        else:
+            cycle.receiver = None
+            cycle.pump = None
+            net.start_notifier()
+
     def disable(self) -> None:
         cycle = self.cycle
         if cycle is None or self._state not in ("enabling", "enabled", "faulted", "connected"):
             return
+        self._receive_in_cycle(False)
         try:
             if self._state in ("enabling", "enabled", "faulted"):
                 power.walk_to_disabled(cycle, self.ids, cycle.hold_targets(), self._pacer())

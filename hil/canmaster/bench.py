@@ -1,19 +1,33 @@
-"""``stewart-hil bench`` section "can": the master against six virtual drives on the
-virtual bus, on the wall clock. Measures, never asserts.
+"""``stewart-hil bench`` section "can": the master's cycle on the wall clock, with the six
+virtual drives in the master's process (virtual bus) and in a process of their own
+(``stewart-hil servos`` over udp_multicast in a private network namespace), in one run.
+Measures, never asserts.
 
-- the highest cycle rate with zero missed deadlines at it and every rate below it
-  (a rate that misses gets a second try): at each rate the master runs its cycle for
-  ``_SECONDS`` (six RPDOs, SYNC, six TPDOs, each tick on an absolute
-  deadline); a tick is missed when its exchange ends after the next deadline, or a
-  TPDO is late (a fault). The virtual bus has no bit rate, so rates above the 70 %
-  bus budget are run too (``beyond_bus_budget``) and marked;
-- master CPU per tick: CPU time of the master's threads (the cycle and canopen's
-  receiver), not of the drives' thread;
-- the highest rate at which a ``_NO_STOP_SECONDS`` run ends with no stop, under the
-  first wave's rule (a stop at the first SYNC a node leaves unanswered:
-  ``tpdo_miss_cycles = 1``) and under the default ride-through policy, in one run;
-- lockstep speed: ticks per wall second of ``--clock sim``;
-- the worst-case bus load table (computed, see :mod:`hil.canmaster.busload`).
+- **highest clean rate**, per place of the drives: a run is *clean* when it goes
+  ``CLEAN_SECONDS`` (10 s) on the wall clock, paced by the run loop's own scheduler
+  (:class:`hil.scheduler.Scheduler`), with no stop (no fault: the default ride-through
+  policy) and no overrun (no tick whose write + read ran past the next deadline).
+  Up the rates from the lowest; a rate that is not clean gets a second try (one try may
+  meet a stall of the shared host); the figure is the last rate before the first that
+  failed both tries. The virtual bus has no bit rate, so rates above the 70 % bus budget
+  are run too and marked (``within_bus_budget``);
+- **the master's tick split**, p50 / p99 per run: *send* (the six RPDOs and the SYNC
+  built and handed to python-can), *wait* (SYNC out to the six TPDOs in, or the wait run
+  out), itself split into the drives' *answer* (the last TPDO's receive stamp after the
+  SYNC's send time, on the host's clock) and the master's *hand-over* (that stamp to the
+  wait's end), *bookkeeping* (the rest of write + read: checks, the watch, ramp, counts,
+  feedback) and *decode* (the receiving thread's time in the TPDO callbacks, which runs
+  inside the wait). Read from :class:`hil.canmaster.cycle.TickMarks`;
+- master CPU per tick: the master's threads (the cycle, canopen's receiver, the
+  heartbeat), not the drives'; with external drives also the drives' process's;
+- each place of the drives once at 480 Hz (the bus's limit at 1 Mbit/s), clean or not, and
+  there cProfile of the master (every thread) and of the drives' process
+  (:mod:`hil.canmaster.benchext`);
+- before / after: the baseline (:data:`hil.canmaster.benchext.BASELINE` undone) at this code's
+  highest clean rate, beside this code's run there;
+- the highest rate at which a 10 s run ends with no stop, in-process, under the first
+  wave's rule (``tpdo_miss_cycles = 1``) and the ride-through default;
+- lockstep speed, and the worst-case bus load table (computed: :mod:`hil.canmaster.busload`).
 """
 
 from __future__ import annotations
@@ -23,28 +37,36 @@ import math
 import threading
 import time
 import uuid
+from collections.abc import Callable
 from typing import Any
 
 from hil.backends.base import BackendOptions, Setpoint
 from hil.canmaster import busload
 from hil.canmaster.backend import CanBackend
+from hil.clock import WallClock
 from hil.config import Config
 from hil.errors import StewartError
 from hil.geometry import Platform
+from hil.scheduler import Scheduler
 
-RATES_HZ = (100.0, 200.0, 300.0, 400.0, 500.0, 700.0, 1000.0, 1500.0, 2000.0)
-_SECONDS = 2.0
-_NO_STOP_SECONDS = 10.0
+RATES_HZ = (100.0, 200.0, 300.0, 400.0, 450.0, 480.0, 500.0, 600.0, 700.0, 1000.0)
+NO_STOP_RATES_HZ = (100.0, 200.0, 300.0, 400.0, 500.0, 700.0, 1000.0)
+CLEAN_SECONDS = 10.0
+SPLIT_RATE_HZ = 200.0  # the tick split is also reported here, beside the highest clean rate
+# At 1 Mbit/s the bus allows 484.6 Hz within 70 %: each place of the drives is also run (once)
+# here, clean or not, and the external drives are profiled here.
+BUS_LIMIT_RATE_HZ = 480.0
 _BITRATES = (125_000, 250_000, 500_000, 1_000_000)
 _TABLE_RATES = (50.0, 100.0, 250.0, 480.0, 500.0, 1000.0)
+SPLIT_KEYS = ("send", "wait", "answer", "handover", "bookkeeping", "decode", "tick")
 
 
-def _setpoint(t: float, base: float = 0.05) -> Setpoint:
+def setpoint(t: float, base: float = 0.05) -> Setpoint:
     x = base + 0.005 * math.sin(2 * math.pi * 0.5 * t)
     return Setpoint(t, (x,) * 6, (0.0,) * 6, (1500.0,) * 6)
 
 
-def _thread_cpu(threads: list[threading.Thread]) -> float:
+def thread_cpu_s(threads: list[threading.Thread]) -> float:
     total = 0.0
     for th in threads:
         if th.ident is None or not th.is_alive():
@@ -54,59 +76,137 @@ def _thread_cpu(threads: list[threading.Thread]) -> float:
     return total
 
 
-def _master_threads(b: CanBackend) -> list[threading.Thread]:
+def master_threads(b: CanBackend) -> list[threading.Thread]:
+    """The master's threads besides the caller's: canopen's receiver, the heartbeat."""
     names = ("Notifier for bus", "can-master-heartbeat")
     return [th for th in threading.enumerate() if th.name.startswith(names)] if b.network else []
 
 
-def wall_rate(config: Config, platform: Platform, rate: float, seconds: float = _SECONDS) -> dict[str, Any]:
+def percentile(values: list[float], q: float) -> float | None:
+    """Nearest rank; None for no values."""
+    if not values:
+        return None
+    ordered = sorted(values)
+    return ordered[max(0, math.ceil(q / 100.0 * len(ordered)) - 1)]
+
+
+def split_summary(samples: dict[str, list[float]]) -> dict[str, dict[str, float | None]]:
+    """p50 / p99 (µs) of each part of the tick."""
+    return {f"{k}_us": {"p50": _round(percentile(v, 50)), "p99": _round(percentile(v, 99))}
+            for k, v in samples.items()}
+
+
+def _round(v: float | None) -> float | None:
+    return None if v is None else round(v, 1)
+
+
+def measure(b: CanBackend, rate: float, seconds: float,
+            other_cpu: Callable[[], float] | None = None) -> dict[str, Any]:
+    """Run the enabled backend's cycle for ``seconds`` at ``rate`` on the scheduler, as the
+    run loop does (write, then read, each tick); the tick split and the CPU per tick.
+
+    ``other_cpu``: CPU seconds so far of something outside this process (the drives')."""
+    assert b.cycle is not None
+    cycle = b.cycle
+    marks = cycle.marks
+    sched = Scheduler(WallClock(), rate)
+    samples: dict[str, list[float]] = {k: [] for k in SPLIT_KEYS}
+    receivers = master_threads(b)
+    fault: str | None = None
+    ticks = 0
+    cpu0, rx0 = time.thread_time(), thread_cpu_s(receivers)
+    ext0 = other_cpu() if other_cpu is not None else 0.0
+    now_ns = time.perf_counter_ns
+    n = int(seconds * rate)
+    try:
+        while sched.next_index < n:
+            tick = sched.wait()
+            sp = setpoint(tick.t_s)
+            t_a = now_ns()
+            b.write(sp)
+            b.read()
+            t_b = now_ns()
+            ticks += 1
+            send, wait = marks.sent - marks.sending, marks.answered - marks.sent
+            samples["send"].append(send / 1e3)
+            samples["wait"].append(wait / 1e3)
+            samples["bookkeeping"].append((t_b - t_a - send - wait) / 1e3)
+            samples["decode"].append(marks.decode_ns / 1e3)
+            samples["tick"].append((t_b - t_a) / 1e3)
+            sync_wall, stamps = cycle.answer_stamps()
+            if stamps and math.isfinite(sync_wall):
+                answer_us = 1e6 * (max(stamps) - sync_wall)
+                samples["answer"].append(answer_us)
+                samples["handover"].append(wait / 1e3 - answer_us)
+        # The last tick's work ran past the deadline after it: an overrun too.
+        if ticks and time.perf_counter() > sched.deadline(sched.next_index):
+            sched.overruns += 1
+    except StewartError as exc:
+        fault = str(exc)
+    cpu_main = time.thread_time() - cpu0
+    cpu_rx = thread_cpu_s(receivers) - rx0
+    cpu_ext = (other_cpu() - ext0) if other_cpu is not None else None
+    summary = b.summary()
+    per_tick = 1e6 / ticks if ticks else math.nan
+    out: dict[str, Any] = {
+        "rate_hz": rate, "ticks": ticks, "overruns": sched.overruns, "skipped": sched.skipped,
+        "fault": fault, "clean": fault is None and sched.overruns == 0 and ticks > 0,
+        "within_bus_budget": busload.budget(rate, b.settings.bitrate).ok,
+        "master_cpu_per_tick_us": round((cpu_main + cpu_rx) * per_tick, 1) if ticks else None,
+        "master_receiver_cpu_per_tick_us": round(cpu_rx * per_tick, 1) if ticks else None,
+        "late_max_ms": round(1000.0 * sched.lateness.max_s, 3),
+        "tpdo_missing": summary.get("tpdo_missing"), "tpdo_late": summary.get("tpdo_late"),
+        "tpdo_wait_ran_out_on_time": summary.get("tpdo_wait_ran_out_on_time"),
+        "split": split_summary(samples),
+    }
+    if cpu_ext is not None:
+        out["drives_cpu_per_tick_us"] = round(cpu_ext * per_tick, 1) if ticks else None
+    return out
+
+
+def in_process_run(config: Config, platform: Platform, rate: float,
+                   seconds: float = CLEAN_SECONDS, *, baseline: bool = False) -> dict[str, Any]:
+    """One run with the six drives in this process, on the virtual bus (``baseline``: as
+    before the changes of :data:`hil.canmaster.benchext.BASELINE`)."""
+    from hil.canmaster import benchext
+
     b = CanBackend(config, platform, BackendOptions({
         "channel": f"bench-{uuid.uuid4().hex[:8]}", "clock": "wall", "rate_hz": rate,
         "beyond_bus_budget": True, "start_stroke_m": [0.05] * 6}))
-    period = 1.0 / rate
-    missed = ticks = 0
-    fault: str | None = None
-    cpu_main = cpu_other = 0.0
-    others: list[threading.Thread] = []
-    c0 = o0 = 0.0
-    try:
-        b.connect()
-        b.enable()
-        others = _master_threads(b)
-        c0, o0 = time.thread_time(), _thread_cpu(others)
-        start = time.perf_counter()
-        n = int(seconds * rate)
-        for k in range(n):
-            deadline = start + k * period
-            while time.perf_counter() < deadline:
-                left = deadline - time.perf_counter()
-                if left > 0.0005:
-                    time.sleep(left - 0.0003)
-            b.write(_setpoint(k * period))
-            b.read()
-            ticks += 1
-            if time.perf_counter() > deadline + period:
-                missed += 1
-    except StewartError as exc:
-        fault = str(exc)
-        missed += 1
-    finally:
-        if others:
-            cpu_main, cpu_other = time.thread_time() - c0, _thread_cpu(others) - o0
-        summary = b.summary()
-        b.close()
-    return {
-        "rate_hz": rate, "ticks": ticks, "missed": missed, "fault": fault,
-        "within_bus_budget": busload.budget(rate, config.can.bitrate).ok,
-        "master_cpu_per_tick_us": 1e6 * (cpu_main + cpu_other) / ticks if ticks else None,
-        "master_cpu_load": (cpu_main + cpu_other) / (ticks * period) if ticks else None,
-        "tpdo_wait_max_ms": summary.get("tpdo_wait_max_ms"),
-        "tpdo_wait_mean_ms": summary.get("tpdo_wait_mean_ms"),
-        "tpdo_missing": summary.get("tpdo_missing"), "tpdo_late": summary.get("tpdo_late"),
-    }
+    with benchext.baseline_drives() if baseline else contextlib.nullcontext():
+        try:
+            b.connect()
+            b.enable()
+            if baseline:
+                benchext.baseline_master(b)
+            return measure(b, rate, seconds)
+        except StewartError as exc:
+            return {"rate_hz": rate, "ticks": 0, "overruns": 0, "fault": f"bring-up: {exc}", "clean": False}
+        finally:
+            b.close()
 
 
-def no_stop_rates(config: Config, platform: Platform, seconds: float = _NO_STOP_SECONDS) -> dict[str, Any]:
+def ladder(run: Callable[[float], dict[str, Any]], rates: tuple[float, ...] = RATES_HZ) -> dict[str, Any]:
+    """Up the rates until one is not clean on two tries; the highest clean rate before it."""
+    runs: list[dict[str, Any]] = []
+    best: float | None = None
+    for rate in rates:
+        r = run(rate)
+        if not r["clean"]:
+            first = {k: r.get(k) for k in ("overruns", "fault", "tpdo_missing", "tpdo_late")}
+            r = run(rate) | {"first_try": first}
+        runs.append(r)
+        if not r["clean"]:
+            break
+        best = rate
+    return {"highest_clean_rate_hz": best, "runs": runs}
+
+
+def at_rate(runs: list[dict[str, Any]], rate: float | None) -> dict[str, Any] | None:
+    return next((r for r in runs if r["rate_hz"] == rate), None)
+
+
+def no_stop_rates(config: Config, platform: Platform, seconds: float = CLEAN_SECONDS) -> dict[str, Any]:
     """Up the rates until a run of ``seconds`` stops, under each policy (same run, same host)."""
     # The first wave stopped at the first late TPDO too; here a late one is data under both.
     policies = {"first_wave_stop_at_first_miss": config.replace("can", tpdo_miss_cycles=1),
@@ -114,10 +214,10 @@ def no_stop_rates(config: Config, platform: Platform, seconds: float = _NO_STOP_
     out: dict[str, Any] = {"seconds": seconds}
     for name, cfg in policies.items():
         runs, best = [], None
-        for rate in RATES_HZ:
-            r = wall_rate(cfg, platform, rate, seconds)
-            runs.append({k: r[k] for k in ("rate_hz", "ticks", "fault", "tpdo_missing", "tpdo_late",
-                                           "within_bus_budget")})
+        for rate in NO_STOP_RATES_HZ:
+            r = in_process_run(cfg, platform, rate, seconds)
+            runs.append({k: r.get(k) for k in ("rate_hz", "ticks", "fault", "tpdo_missing", "tpdo_late",
+                                               "within_bus_budget")})
             if r["fault"] is not None:
                 break
             best = rate
@@ -134,41 +234,76 @@ def lockstep_speed(config: Config, platform: Platform, rate: float = 50.0, ticks
         b.enable()
         t0 = time.perf_counter()
         for k in range(ticks):
-            b.write(_setpoint(k / rate))
+            b.write(setpoint(k / rate))
             b.read()
         return ticks / (time.perf_counter() - t0)
     finally:
         b.close()
 
 
+def _headline(prefix: str, lad: dict[str, Any], out: dict[str, Any]) -> None:
+    best = lad["highest_clean_rate_hz"]
+    out[f"{prefix}_highest_clean_rate_hz"] = best
+    for rate, tag in ((SPLIT_RATE_HZ, f"{SPLIT_RATE_HZ:g}hz"), (best, "highest")):
+        r = at_rate(lad["runs"], rate)
+        if r is not None and "split" in r:
+            out[f"{prefix}_split_at_{tag}"] = {"rate_hz": r["rate_hz"], **r["split"]}
+            out[f"{prefix}_master_cpu_per_tick_us_at_{tag}"] = r["master_cpu_per_tick_us"]
+            if "drives_cpu_per_tick_us" in r:
+                out[f"{prefix}_drives_cpu_per_tick_us_at_{tag}"] = r["drives_cpu_per_tick_us"]
+
+
+_AB_KEYS = ("rate_hz", "ticks", "overruns", "fault", "tpdo_missing", "tpdo_late",
+            "master_cpu_per_tick_us", "drives_cpu_per_tick_us")
+
+
+def _brief(r: dict[str, Any]) -> dict[str, Any]:
+    out = {k: r[k] for k in _AB_KEYS if k in r}
+    for part in ("send", "wait", "answer"):
+        if "split" in r:
+            out[f"{part}_us_p50_p99"] = [r["split"][f"{part}_us"]["p50"], r["split"][f"{part}_us"]["p99"]]
+    return out
+
+
+def before_after(after: dict[str, Any] | None, run_before: Callable[[float], dict[str, Any]],
+                 rate: float) -> dict[str, Any]:
+    """The baseline at ``rate`` beside this code's run there (the ladder's, same bench run)."""
+    return {"before": _brief(run_before(rate)), "after": _brief(after) if after is not None else None}
+
+
 def run_bench(config: Config, platform: Platform) -> dict[str, Any]:
-    out: dict[str, Any] = {}
+    from hil.canmaster import benchext
+
+    out: dict[str, Any] = {"clean_run_seconds": CLEAN_SECONDS}
     table = {f"{br // 1000}k": {f"{r:g}Hz": round(100 * busload.budget(r, br).load, 1) for r in _TABLE_RATES}
              for br in _BITRATES}
     out["bus_load_worst_case_percent"] = table
     out["bus_max_rate_hz_at_70pct"] = {f"{br // 1000}k": round(busload.budget(50.0, br).max_rate_hz, 1)
                                        for br in _BITRATES}
-    runs = []
-    best: float | None = None
-    # Up from the lowest rate; the answer is the last rate before the first that misses
-    # on both of two tries (one try may meet a stall of the shared host), so a clean run
-    # above a failing rate never counts as sustained.
-    for rate in RATES_HZ:
-        r = wall_rate(config, platform, rate)
-        if r["missed"]:
-            r = wall_rate(config, platform, rate) | {"first_try_missed": r["missed"]}
-        runs.append(r)
-        if r["missed"]:
-            break
-        best = rate
-    out["virtual_bus_rates"] = runs
-    out["highest_clean_rate_hz"] = best
-    at_best = next((r for r in runs if r["rate_hz"] == best), None)
-    if at_best is not None:
-        out["master_cpu_per_tick_us_at_highest"] = at_best["master_cpu_per_tick_us"]
-    low = runs[0] if runs else None
-    if low is not None:
-        out["master_cpu_per_tick_us_at_100hz"] = low["master_cpu_per_tick_us"]
+    inproc = ladder(lambda rate: in_process_run(config, platform, rate))
+    _headline("inprocess", inproc, out)
+    out["inprocess_at_480hz"] = (at_rate(inproc["runs"], BUS_LIMIT_RATE_HZ)
+                                 or in_process_run(config, platform, BUS_LIMIT_RATE_HZ))
+    # Before / after: the baseline (benchext.BASELINE undone) at this code's highest clean
+    # rate, or at the lowest rate tried if none was clean.
+    out["baseline_is"] = list(benchext.BASELINE)
+    ab = inproc["highest_clean_rate_hz"] or RATES_HZ[0]
+    out["inprocess_before_after"] = before_after(
+        at_rate(inproc["runs"], ab), lambda rate: in_process_run(config, platform, rate, baseline=True), ab)
+    why = benchext.problem()
+    if why is None:
+        ext = ladder(lambda rate: benchext.external_run(config, rate))
+        _headline("external", ext, out)
+        out["external_at_480hz"] = (at_rate(ext["runs"], BUS_LIMIT_RATE_HZ)
+                                    or benchext.external_run(config, BUS_LIMIT_RATE_HZ))
+        ab = ext["highest_clean_rate_hz"] or RATES_HZ[0]
+        out["external_before_after"] = before_after(
+            at_rate(ext["runs"], ab), lambda rate: benchext.external_run(config, rate, baseline=True), ab)
+        out["external_profile"] = benchext.external_run(config, BUS_LIMIT_RATE_HZ, profile=True)
+        out["external_runs"] = ext["runs"]
+    else:
+        out["external_skipped"] = why
+    out["inprocess_runs"] = inproc["runs"]
     ns = no_stop_rates(config, platform)
     out["no_stop_rate_hz_first_wave"] = ns["first_wave_stop_at_first_miss"]["highest_rate_hz"]
     out["no_stop_rate_hz_ride_through"] = ns["ride_through_default"]["highest_rate_hz"]

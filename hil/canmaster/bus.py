@@ -25,7 +25,6 @@ import logging
 import math
 import threading
 import time
-from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,11 +34,11 @@ import can
 import canopen
 
 from hil.canmaster.config import CanConfig
+from hil.canmaster.echo import OwnFrames
 from hil.canmaster.frames import CanFrame
 from hil.errors import BackendError, InputError
 
 _LOG_SUFFIXES = (".asc", ".blf", ".log")
-_ECHO_WINDOW_S = 2.0  # an echo comes back within milliseconds; older entries are not echoes
 
 
 @dataclass(frozen=True)
@@ -327,15 +326,16 @@ class _Inbound(can.Listener):
         self.downstream = downstream
 
     def on_message_received(self, msg: can.Message) -> None:
-        if self.network.is_echo(msg):
-            return
-        self.network.received += 1
-        if self.network.log is not None:
-            self.network.log(msg)
-        if msg.is_error_frame:
-            self.network.errors.add(msg)
-        if self.network.well_formed(msg):
-            self.downstream.on_message_received(msg)
+        with self.network.rx_gate:
+            if self.network.is_echo(msg):
+                return
+            self.network.received += 1
+            if self.network.log is not None:
+                self.network.log(msg)
+            if msg.is_error_frame:
+                self.network.errors.add(msg)
+            if self.network.well_formed(msg):
+                self.downstream.on_message_received(msg)
 
     def on_error(self, exc: Exception) -> None:
         self.network.receive_error = exc
@@ -349,15 +349,16 @@ class MasterNetwork(canopen.Network):
         self.log = log
         self.sent = 0
         self.received = 0
-        self.echoes = 0
         self.send_errors = 0
         self.receive_error: Exception | None = None
         self.errors = ErrorFrames()
-        # Frames sent in the last _ECHO_WINDOW_S: their order (for expiry) and a count per
-        # content (for an O(1) look-up on every received frame).
-        self._own_order: deque[tuple[float, tuple[int, bytes, bool]]] = deque()
-        self._own: dict[tuple[int, bytes, bool], deque[float]] = {}
-        self._own_lock = threading.Lock()
+        self._own = OwnFrames()  # what was sent, to recognise its echo
+        # Held by the cycle over its burst (RPDOs + SYNC): the receiving thread hands nothing
+        # over meanwhile. On an interface that echoes, each frame of the burst comes straight
+        # back, and the receiver would take the interpreter from the sender at every send to
+        # drop it, delaying the SYNC by six echoes; held off, it drops them while the drives
+        # answer. Re-entrant: in lockstep the cycle's own thread may dispatch inside a burst.
+        self.rx_gate: contextlib.AbstractContextManager[object] = threading.RLock()
         self.malformed = 0
         # Lockstep: called after every frame sent, so the in-process drives answer it (and
         # the answer is dispatched) before a blocking canopen call waits for it.
@@ -382,17 +383,39 @@ class MasterNetwork(canopen.Network):
             return False
         return True
 
-    def pump(self) -> int:
-        """Lockstep: dispatch what is waiting on the bus, in this thread (notifier stopped)."""
+    def pump(self, limit: int | None = None) -> int:
+        """Dispatch what is waiting on the bus (at most ``limit`` frames), in this thread
+        (notifier stopped): lockstep, and the wall-clock run's cycle."""
         n = 0
         bus = self.bus
         if bus is None:
             return 0
         inbound = self.listeners[0]
-        while (msg := bus.recv(timeout=0)) is not None:
+        while (limit is None or n < limit) and (msg := bus.recv(timeout=0)) is not None:
             inbound.on_message_received(msg)  # type: ignore[no-untyped-call]
             n += 1
         return n
+
+    def receive_one(self, timeout_s: float) -> bool:
+        """The next frame within ``timeout_s``, dispatched in this thread; False if none came.
+
+        The wall-clock run's cycle receives its answers itself (notifier stopped): no
+        second thread to wake per frame and to hand the answers over, none competing for
+        the interpreter while the burst goes out (the frames wait in the interface's queue,
+        stamped as they came). A receive error is kept, as the notifier keeps it, and
+        raised: the cycle ends on it."""
+        bus = self.bus
+        if bus is None:
+            raise BackendError("can: not connected to a bus")
+        try:
+            msg = bus.recv(timeout=timeout_s)
+        except can.CanError as exc:
+            self.receive_error = exc
+            raise
+        if msg is None:
+            return False
+        self.listeners[0].on_message_received(msg)  # type: ignore[no-untyped-call]
+        return True
 
     def start_notifier(self) -> None:
         if self.notifier is None and self.bus is not None:
@@ -407,43 +430,13 @@ class MasterNetwork(canopen.Network):
         # canopen's connect() with a bus already set only starts the notifier.
         self.connect()
 
-    def _expire(self, now: float) -> None:
-        # Global order for expiry; per content, the send times not yet matched by an echo.
-        # A matched echo takes the oldest time of its content, so an expiring entry that
-        # was matched is no longer at the front of its content's queue.
-        order = self._own_order
-        while order and now - order[0][0] > _ECHO_WINDOW_S:
-            t, key = order.popleft()
-            times = self._own.get(key)
-            if times and times[0] <= t:
-                times.popleft()
-            if times is not None and not times:
-                del self._own[key]
-
-    def _register(self, key: tuple[int, bytes, bool]) -> float:
-        with self._own_lock:
-            now = time.monotonic()
-            self._expire(now)
-            self._own_order.append((now, key))
-            self._own.setdefault(key, deque()).append(now)
-            return now
-
-    def _unregister(self, key: tuple[int, bytes, bool], t: float) -> None:
-        with self._own_lock:
-            times = self._own.get(key)
-            if times and times[-1] == t:
-                times.pop()
+    @property
+    def echoes(self) -> int:
+        """Own frames handed back by the interface, recognised and dropped."""
+        return self._own.echoes
 
     def is_echo(self, msg: can.Message) -> bool:
-        key = (int(msg.arbitration_id), bytes(msg.data), bool(msg.is_remote_frame))
-        with self._own_lock:
-            self._expire(time.monotonic())
-            times = self._own.get(key)
-            if not times:
-                return False
-            times.popleft()
-            self.echoes += 1
-            return True
+        return self._own.is_echo(msg)
 
     def send_message(self, can_id: int, data: bytes | bytearray | list[int] | None,
                      remote: bool = False) -> None:
@@ -456,12 +449,12 @@ class MasterNetwork(canopen.Network):
         with self.send_lock:
             # Registered before it goes out: on a loopback its echo may be back (and read by
             # the notifier thread) before send() returns.
-            t_reg = self._register(key)
+            t_reg = self._own.register(key)
             try:
                 self.bus.send(msg)
             except can.CanError:
                 self.send_errors += 1
-                self._unregister(key, t_reg)
+                self._own.unregister(key, t_reg)
                 raise
             msg.timestamp = time.time()
             self.sent += 1

@@ -8,10 +8,13 @@ following error, a heartbeat lost or one that says the node left OPERATIONAL.
 The first of these becomes a :class:`CycleFault` (node, code, meaning); the
 caller quick-stops all drives before it reports it.
 
-Two ways to receive. Wall clock: canopen's notifier thread calls the
-subscriptions and the cycle waits for the TPDOs with a timeout. Lockstep: the
-caller steps the drives (``stepper``) and the cycle then drains the bus in its
-own thread (``pump``), so a run is one thread and the same every time.
+Three ways to receive. Wall clock, bring-up and shutdown: canopen's notifier thread
+calls the subscriptions and the cycle waits for the TPDOs with a timeout. Wall clock,
+the run: the cycle's own thread receives (``receiver``: one frame within a timeout) and
+drains what came between ticks (``pump``), so no second thread is woken per frame or
+hands the answers over. Lockstep: the caller steps the drives (``stepper``) and the
+cycle then drains the bus in its own thread (``pump``), so a run is one thread and the
+same every time.
 """
 
 from __future__ import annotations
@@ -47,6 +50,27 @@ _WAIT_STEP_S = 0.001  # lockstep waits let time pass in steps of the drives' own
 # udp_multicast and socketcan stamp in it); adapters with their own clocks are judged
 # by when the frame was handed over instead.
 _STAMP_ON_HOST_S = 1.0
+_now_ns = time.perf_counter_ns
+_DRAIN_LIMIT = 256  # frames taken at most after a wait: a flood must not hold the cycle
+
+
+@dataclass
+class TickMarks:
+    """Where the last exchange's time went, as ``perf_counter_ns()`` marks: a handful of
+    clock reads a tick, kept so ``stewart-hil bench`` can split the master's tick (send,
+    wait, decode, the rest) without a hook in the cycle's path.
+
+    ``decode_ns`` is the receiving thread's time in the TPDO callbacks of this tick
+    (parse and hand-over). When, on the bus's own clock, the answers came is asked of
+    :meth:`Cycle.answer_stamps` (a copy, made only on request).
+    """
+
+    begin: int = 0  # exchange entered
+    sending: int = 0  # the checks before the burst done; RPDOs start
+    sent: int = 0  # the SYNC is out
+    answered: int = 0  # the wait for the TPDOs is over
+    end: int = 0  # judged: exchange returns
+    decode_ns: int = 0
 
 
 @dataclass
@@ -102,9 +126,13 @@ class Cycle:
         self.tpdo_timeout_s = tpdo_timeout_s
         self._clock = clock
         self.stepper: Callable[[float], None] | None = None  # lockstep: advance the drives
-        self.pump: Callable[[], None] | None = None  # lockstep: drain the bus here
+        self.pump: Callable[[], object] | None = None  # lockstep (and the wall run): drain the bus here
+        # Wall clock, during the run: this thread receives (one frame within a timeout,
+        # dispatched; False when none came) instead of canopen's notifier thread.
+        self.receiver: Callable[[float], bool] | None = None
         self.sim_t = 0.0
         self.stats = CycleStats()
+        self.marks = TickMarks()
         self.burst_lock = threading.Lock()
         self._cond = threading.Condition()
         self._got: dict[int, frames.Tpdo1] = {}
@@ -157,6 +185,7 @@ class Cycle:
 
     # -- receiving ------------------------------------------------------------------------
     def _on_tpdo(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        t_in = _now_ns()
         node = can_id - od.COB_TPDO1
         sample = frames.parse_tpdo1(bytes(data))  # length checked before dispatch
         with self._cond:
@@ -164,6 +193,7 @@ class Cycle:
                 # Stamped before this cycle's SYNC went out: the answer to the one before,
                 # handed over late. Data of that SYNC, never this one's.
                 self._late_prev[node] = sample
+                self.marks.decode_ns += _now_ns() - t_in
                 return
             if node in self._got:
                 # Two in one cycle: a drive held by its host answers the SYNC before and this
@@ -174,6 +204,7 @@ class Cycle:
             self.stats.tpdos += 1
             if len(self._got) == len(self.ids):
                 self._cond.notify_all()
+            self.marks.decode_ns += _now_ns() - t_in
 
     def _on_stranger(self, can_id: int, data: bytearray, timestamp: float) -> None:
         self.strangers.add(can_id - od.COB_HEARTBEAT)
@@ -234,6 +265,14 @@ class Cycle:
     def wait_for(self, pred: Callable[[], bool], timeout_s: float) -> bool:
         """Wait until ``pred()`` holds: on the wall clock for a callback to make it so; in
         lockstep by letting the drives' time pass in 1 ms steps (up to ``timeout_s``)."""
+        if not self.lockstep and self.receiver is not None:
+            end = time.perf_counter() + timeout_s
+            while not pred():
+                left = end - time.perf_counter()
+                if left <= 0:
+                    return False
+                self.receiver(left)
+            return True
         if not self.lockstep:
             with self._cond:
                 return self._cond.wait_for(pred, timeout_s)
@@ -251,7 +290,7 @@ class Cycle:
             self.stats.heartbeats_sent += 1
 
     def _send_burst(self, cws: Sequence[int], targets: Sequence[int]) -> None:
-        with self.burst_lock:
+        with self.burst_lock, self.network.rx_gate:
             for n, cw, tgt in zip(self.ids, cws, targets, strict=True):
                 self.network.send_frame(frames.rpdo1(n, cw, tgt))
                 self.last_targets[n] = tgt
@@ -296,6 +335,8 @@ class Cycle:
         "enable" (a drive in FAULT is reported in its statusword, not raised),
         "shutdown" (nothing raises; whatever came back).
         """
+        marks = self.marks
+        marks.begin = _now_ns()
         lenient = check == "shutdown"
         if self._fault is not None and not lenient:
             raise self._fault
@@ -311,17 +352,23 @@ class Cycle:
             self._stamps = {}
             self._late_prev = {}
             self._sync_wall = math.inf  # until this SYNC goes out, anything is the last one's
+            marks.decode_ns = 0
         self._take_late(late, prev_t)
         t0 = time.perf_counter()
+        marks.sending = _now_ns()
         self._send_burst(cws, targets)
+        marks.sent = _now_ns()
         sent = time.time()
         wait = self.tpdo_timeout_s if timeout_s is None else timeout_s
         stamped_late: list[int] = []
         if self.lockstep:
             self._advance_lockstep()
             got = dict(self._got)
+        elif self.receiver is not None:
+            got, stamped_late = self._receive_tpdos(self.receiver, t0, sent, wait, lenient)
         else:
             got, stamped_late = self._await_tpdos(t0, sent, wait, lenient)
+        marks.answered = _now_ns()
         dt = time.perf_counter() - t0
         st = self.stats
         st.cycles += 1
@@ -338,6 +385,7 @@ class Cycle:
         missing = [n for n in self.ids if n not in got]
         self.stale = set(missing)
         if lenient:
+            marks.end = _now_ns()
             return got
         if self._fault is not None:
             raise self._fault
@@ -360,7 +408,15 @@ class Cycle:
             self._stop_for(*age)
         for n in got:
             self._check_status(n, got[n].statusword, check)
+        marks.end = _now_ns()
         return got
+
+    def answer_stamps(self) -> tuple[float, list[float]]:
+        """The last SYNC's send time (``time.time()`` just before it) and the receive stamps
+        of the answers to it that came in the wait: for the bench's split of the wait into
+        the drives' answer and the master's hand-over."""
+        with self._cond:
+            return self._sync_wall, [stamp for stamp, _ in self._stamps.values()]
 
     def _judge(self) -> None:
         verdict = self.watch.verdict()
@@ -413,6 +469,48 @@ class Cycle:
             stamps = dict(self._stamps)
         if not ran_out:
             return got, []
+        return got, self._stamped_late(got, stamps, t0, sent, wait)
+
+    def _receive_tpdos(self, receive: Callable[[float], bool], t0: float, sent: float, wait: float,
+                       lenient: bool) -> tuple[dict[int, frames.Tpdo1], list[int]]:
+        """Wall clock, this thread receiving: as :meth:`_await_tpdos`, with no thread to
+        hand over. Each frame is dispatched here as it comes (echoes of the burst, then
+        the answers). When the wait runs out, the rest of the period as there (answers
+        that come in it are data, judged late by their stamps)."""
+        n = len(self.ids)
+
+        def done() -> bool:
+            with self._cond:
+                return len(self._got) == n or (self._fault is not None and not lenient)
+
+        def receive_until(end: float) -> None:
+            while not done():
+                left = end - time.perf_counter()
+                if left <= 0:
+                    return
+                receive(left)
+
+        start = time.perf_counter()
+        receive_until(start + wait)
+        ran_out = not done() and not lenient
+        if ran_out:
+            receive_until(start + max(wait, self.period_s))
+            # What is on the bus already, however late this thread is (held by the host past
+            # both ends): answers stamped in the wait are on time, not late.
+            for _ in range(_DRAIN_LIMIT):
+                if done() or not receive(0.0):
+                    break
+        with self._cond:
+            got = dict(self._got)
+            stamps = dict(self._stamps)
+        if not ran_out:
+            return got, []
+        return got, self._stamped_late(got, stamps, t0, sent, wait)
+
+    def _stamped_late(self, got: dict[int, frames.Tpdo1], stamps: dict[int, tuple[float, float]],
+                      t0: float, sent: float, wait: float) -> list[int]:
+        """After a wait that ran out: the nodes whose answer came after it, by stamp."""
+        n = len(self.ids)
         now = time.time()
         late = []
         for node, (stamp, handed_s) in stamps.items():
@@ -423,7 +521,7 @@ class Cycle:
                 late.append(node)
         if len(got) == n and not late:
             self.stats.wait_ran_out += 1
-        return got, late
+        return late
 
     def _check_status(self, n: int, sw: int, check: str) -> None:
         state = od.decode_statusword(sw)

@@ -134,10 +134,19 @@ _STATUS_PATTERNS = (
 )
 
 
-def decode_statusword(sw: int) -> State402:
-    """The 402 state a statusword shows."""
+def _scan_statusword(sw: int) -> State402:
     return next((state for mask, value, state in _STATUS_PATTERNS if sw & mask == value),
                 State402.UNKNOWN)
+
+
+# Every pattern looks at bits 0-6 only: the state of each of their 128 values, worked out
+# once (the cycle decodes twelve statuswords a tick).
+_STATE_OF_LOW_BITS = tuple(_scan_statusword(sw) for sw in range(0x80))
+
+
+def decode_statusword(sw: int) -> State402:
+    """The 402 state a statusword shows."""
+    return _STATE_OF_LOW_BITS[sw & 0x7F]
 
 
 def is_fault(sw: int) -> bool:

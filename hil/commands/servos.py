@@ -14,12 +14,16 @@ import argparse
 import json
 import math
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from hil import realtime
 from hil.commands.common import config_and_platform, output_file
 from hil.commands.runcommon import add_realtime_argument
 from hil.errors import InputError
+
+if TYPE_CHECKING:
+    from hil.config import Config
+    from hil.geometry import Platform
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,10 +41,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    return serve(args, *config_and_platform(args))
+
+
+def serve(args: argparse.Namespace, config: Config, platform: Platform) -> int:
+    """The command with its configuration already loaded (the CAN bench passes its own)."""
     from firmware_proto.group import parse_nodes
     from firmware_proto.servos import open_bus, run_servos
     from hil.canmaster.bus import check_bitrate
     from hil.canmaster.drives import make_plant, servo_calibration
+    from hil.canmaster.echo import ECHOING_INTERFACES, EchoDroppingBus
 
     try:
         nodes = parse_nodes(args.nodes)
@@ -55,10 +65,13 @@ def run(args: argparse.Namespace) -> int:
     if args.bitrate is not None:
         check_bitrate(args.bitrate)
     report = output_file(args.report, "--report") if args.report else None
-    config, platform = config_and_platform(args)
     plant = make_plant(config, platform, twin=args.twin, n_axes=len(nodes))
     rt = realtime.enter(args.rt_priority)  # before the drives' thread starts
     bus = open_bus(args.interface, args.channel, args.bitrate)
+    if args.interface in ECHOING_INTERFACES:
+        # The group hands each drive's frames to the others itself: an echo of them from
+        # the interface would reach every drive once more.
+        bus = EchoDroppingBus(bus)
     line = (f"stewart-hil servos: nodes {args.nodes} on {args.interface}:{args.channel}"
             + (f" at {args.bitrate} bit/s" if args.bitrate else "")
             + (" moving the twin" if args.twin else ""))

@@ -156,3 +156,26 @@ def test_an_unwritable_log_is_one_input_error(tmp_path: Path) -> None:
     blocker.write_text("")
     with pytest.raises(InputError, match=r"--can-log .*plain-file/x\.asc"):
         TrafficLog(blocker / "x.asc")
+
+
+def test_the_receiver_hands_nothing_over_while_the_gate_is_held(channel: str) -> None:
+    # The cycle holds the gate over its burst; a frame that comes meanwhile waits, then
+    # is dispatched as ever.
+    net = MasterNetwork(can.Bus(interface="virtual", channel=channel))
+    peer = can.Bus(interface="virtual", channel=channel)
+    got: list[float] = []
+    net.subscribe(0x181, lambda cob, data, ts: got.append(time.monotonic()))
+    net.start()
+    try:
+        with net.rx_gate:
+            peer.send(can.Message(arbitration_id=0x181, data=bytes(6), is_extended_id=False))
+            time.sleep(0.2)
+            assert got == [] and net.received == 0
+            opened = time.monotonic()
+        deadline = time.monotonic() + 2.0
+        while not got and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert len(got) == 1 and got[0] >= opened and net.received == 1
+    finally:
+        net.close()
+        peer.shutdown()

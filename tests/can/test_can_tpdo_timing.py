@@ -90,8 +90,11 @@ def test_a_tpdo_after_the_wait_but_before_the_next_sync_is_data(
 
 def test_answers_handed_over_after_the_next_sync_are_late_data_not_fresh(
         backend_factory: Callable[..., CanBackend], slow_config: Config) -> None:
+    # With canopen's notifier receiving (as in bring-up, enable and shutdown): a thread of
+    # its own, which the cycle does not wait for past the period.
     b = _enabled(backend_factory, slow_config)
     assert b.network is not None
+    b._receive_in_cycle(False)
     armed = [True]
     seen: list[tuple[float, ...]] = []
 
@@ -125,3 +128,28 @@ def test_a_drive_silent_for_three_syncs_stops_all(
         hold(b, START, 1)
     assert (err.value.node, err.value.code) == (3, 0x8250)
     assert "TPDO1 missing 3 SYNCs in a row (limit [can] tpdo_miss_cycles = 3)" in err.value.meaning
+
+
+def test_a_cycle_held_in_its_own_receiving_takes_the_answers_on_the_bus_as_on_time(
+        backend_factory: Callable[..., CanBackend], slow_config: Config) -> None:
+    # The run's cycle receives its answers itself: held 130 ms after node 1's TPDO (past the
+    # wait and the period), it then takes nodes 2-6 from the bus, stamped in the wait: fresh
+    # answers to their SYNC, not late and never the next SYNC's.
+    b = _enabled(backend_factory, slow_config)
+    assert b.network is not None and b.cycle is not None and b.cycle.receiver is not None
+    armed = [True]
+
+    def stall(can_id: int, data: bytearray, timestamp: float) -> None:
+        if armed[0]:
+            armed[0] = False
+            time.sleep(0.13)
+
+    b.network.subscribe(od.COB_TPDO1 + 1, stall)
+    seen = []
+    for k in range(3):
+        hold(b, START, 1, t0=k * 0.1)
+        seen.append(b.read().stroke_m)
+    s = b.summary()
+    assert s["fault"] is None and not armed[0]
+    assert all(v == v for row in seen for v in row)  # no stale leg: every answer was in time
+    assert s["tpdo_late"] == 0 and s["tpdo_missing"] == 0 and s["tpdo_duplicates"] == 0
