@@ -153,6 +153,11 @@ def run(args: argparse.Namespace) -> int:
     source = parse_source(args.source) if args.source else None
     key = load_signing_key(args.signing_key) if args.signing_key else None
     rate = tick_rate(args, config)
+    budget = config.mavlink.poll_budget_s
+    if budget >= 0.5 / rate:
+        # The poll would take half the tick or more under a flood: no room left for the rest.
+        raise InputError(f"mavlink.poll_budget_s = {budget:g} s at --rate {rate:g}: must be "
+                         f"below half the tick period, {0.5 / rate:g} s")
     out_dir = output_dir(args.out) if args.out else None
     clock = make_clock(args.clock)
     rt = realtime.enter(args.rt_priority)  # before the feed and the backend start threads

@@ -34,6 +34,10 @@ class MavlinkConfig:
     # (hil.mavlink.triage); the others are superseded, never decoded or used.
     max_decode_per_kind: int = 64
     max_decode_per_poll: int = 256
+    # Seconds one poll may spend reading and decoding: past it the rest waits in the
+    # socket and only the newest of each of the vehicle's kinds is decoded, so a flood
+    # costs a tick about this much, not the whole tick (docs/mavlink.md, "Feed health").
+    poll_budget_s: float = 0.00025
     # Ask the vehicle for its motion messages as a ground station does
     # (hil.mavlink.streams): SET_MESSAGE_INTERVAL per message, REQUEST_DATA_STREAM
     # where that is unknown or unanswered; our HEARTBEAT then says MAV_TYPE_GCS.
@@ -66,6 +70,8 @@ class MavlinkConfig:
         in_range(self, "max_reads_per_poll", 1, 1_000_000)
         in_range(self, "max_decode_per_kind", 1, 1_000_000)
         in_range(self, "max_decode_per_poll", 1, 1_000_000)
+        # Above 50 ms it would be a stall of its own (the run loop's limit is 100 ms).
+        in_range(self, "poll_budget_s", 0.0, 0.05, open_lo=True)
         in_range(self, "stream_rate_hz", 0.01, 1000.0)
         in_range(self, "stream_slow_rate_hz", 0.01, 1000.0)
         for key in ("stream_messages", "stream_slow_messages"):

@@ -5,6 +5,9 @@
 newest up to a cap (:mod:`hil.mavlink.triage`; the others are superseded, counted,
 never used), drops and counts what is not acceptable, and returns
 the newest :class:`VehicleSample` if anything new and valid arrived, else None.
+It is bounded in time too (``poll_budget_s`` on the injected clock): past the budget
+it decodes only the newest datagram of each of the vehicle's kinds (after the first
+``BUDGET_FLOOR``, always decoded), and past ``DRAIN_BUDGETS`` budgets it reads no more.
 It also sends the bridge's own HEARTBEAT every ``heartbeat_period_s`` and
 keeps the feed's health (``ok``, ``lost``, loss and recovery counts).
 
@@ -76,6 +79,18 @@ _NETWORK_PREFIXES = ("udpin:", "udpout:", "udp:", "udpbcast:", "tcp:", "tcpin:")
 _DERIVE_MIN_DT_S = {"LOCAL_POSITION_NED": 0.005, "HIL_STATE_QUATERNION": 0.02, "AHRS2": 0.02}
 _DERIVE_MAX_DT_S = 0.5
 _NOT_A_VEHICLE = frozenset({6, 26, 27, MAV_TYPE_ONBOARD_CONTROLLER})  # GCS, gimbal, ADSB
+# A poll reads datagrams for up to this many time budgets (poll_budget_s; 2 ms by
+# default, some 500 reads here, more than the socket's default buffer holds): a flood
+# the poll cannot drain in that fills the socket, and the kernel drops the rest.
+DRAIN_BUDGETS = 8
+# The budget leaves a poll's first BUDGET_FLOOR decodes alone: a vehicle's ordinary
+# poll holds one datagram per stream, and a backlog of a few is decoded whole, about
+# the budget's worth here (30 µs a decode). On a byte stream or a replay it is the
+# first STREAM_FLOOR chunks read, each decoded whole: there nothing is skipped, the rest
+# waits, and a budget that let less through than arrives in a tick (a tlog's records
+# come one a read) would leave the feed further behind on every hiccup.
+BUDGET_FLOOR = 8
+STREAM_FLOOR = 16
 
 
 # Bounds on what a flapping link or a flood of senders may add to the reports.
@@ -220,6 +235,8 @@ class MavlinkFeed:
         self.accepted: dict[str, int] = {}
         self.ignored = 0
         self.superseded = 0  # older datagrams of a poll, never decoded (hil.mavlink.triage)
+        self.over_budget = 0  # of those, left by the poll's time budget (poll_budget_s)
+        self.budget_polls = 0  # polls that reached their time budget
         self.io_errors = 0
         self.heartbeats_sent = 0
         self.loss_events = 0
@@ -300,7 +317,15 @@ class MavlinkFeed:
         self._service_link(now)
         batch = Newest(self.config.max_decode_per_kind, self.config.max_decode_per_poll,
                        self.source) if self._datagrams else None
-        for _ in range(self.config.max_reads_per_poll):
+        # The time budget. Reading costs a few µs a datagram, decoding tens: everything
+        # waiting is read (the newest is last in the socket) for up to DRAIN_BUDGETS
+        # budgets, what is left waits for the next poll; past one budget nothing more is
+        # decoded but the newest of each of the vehicle's kinds, a bounded few. So a
+        # flood can neither take the tick nor hide the newest sample.
+        clock, budget = self._clock, self.config.poll_budget_s
+        deadline, drain_deadline = now + budget, now + DRAIN_BUDGETS * budget
+        out_of_time = False
+        for n_read in range(1, self.config.max_reads_per_poll + 1):
             try:
                 data = self._conn.recv(4096)
             except OSError:
@@ -313,12 +338,24 @@ class MavlinkFeed:
             if batch is not None:
                 batch.add(bytes(data))
             else:
-                self._parse(data, now)
+                self._parse(data, now)  # a byte stream: a chunk skipped would break framing
+            t = clock()
+            if t >= drain_deadline or (batch is None and n_read >= STREAM_FLOOR and t >= deadline):
+                out_of_time = True
+                break
         if batch is not None:
-            for data in batch:
+            skipped = 0
+            for i, (data, newest) in enumerate(batch.ordered()):
+                if i >= BUDGET_FLOOR and (out_of_time or clock() >= deadline):
+                    out_of_time = True
+                    if not newest:
+                        skipped += 1
+                        continue
                 self._parse(data, now)
             # After the walk: the cap on decodes counts what it leaves out as it goes.
-            self.superseded += batch.superseded
+            self.superseded += batch.superseded + skipped
+            self.over_budget += skipped
+        self.budget_polls += out_of_time
         self._watch_link(now)
         self._update_health(now)
         self._heartbeat(now)
@@ -718,6 +755,9 @@ class MavlinkFeed:
             "accepted": dict(self.accepted),
             "ignored": self.ignored,
             "superseded": self.superseded,
+            "over_budget": self.over_budget,
+            "budget_polls": self.budget_polls,
+            "poll_budget_s": self.config.poll_budget_s,
             "io_errors": self.io_errors,
             "heartbeats_sent": self.heartbeats_sent,
             "loss_events": self.loss_events,

@@ -15,7 +15,10 @@ decoding), then decodes:
   locked, heartbeats first, since the lock needs one.
 
 What is left is superseded: counted, never decoded, never used. Decoded datagrams
-keep their arrival order, so per-message time checks see time run forward. Only
+keep their arrival order, so per-message time checks see time run forward.
+:meth:`Newest.ordered` also marks the newest datagram of each of the source's kinds
+(before a lock: of each kind with a heartbeat), at most ``MAX_NEWEST`` of them: the
+ones a poll out of time still decodes, so the newest sample wins. Only
 for datagram transports: on a byte stream (TCP, serial) a skipped chunk would
 break the framing, so there everything is decoded.
 
@@ -31,6 +34,9 @@ _V2, _V1 = 0xFD, 0xFE
 _HEARTBEAT = 0
 _SIGNED = 0x01
 _MAX_PACKETS = 16  # a datagram of ours holds two; more is read as junk
+# The newest of this many kinds are decoded however late the poll: the vehicle's
+# streams are a handful; a sender making up kinds under its id gets no more.
+MAX_NEWEST = 8
 
 Header = tuple[int, int, int]  # system id, component id, message id
 Kind = tuple[Header, ...]
@@ -90,6 +96,13 @@ class Newest:
         self._n += 1
 
     def __iter__(self) -> Iterator[bytes]:
+        for datagram, _ in self.ordered():
+            yield datagram
+
+    def ordered(self) -> Iterator[tuple[bytes, bool]]:
+        """The datagrams to decode in arrival order, each with whether it is the newest
+        of one of the source's kinds (unlocked: of a kind with a heartbeat; at most
+        ``MAX_NEWEST``, the most recent): those are decoded even past a time budget."""
         ours = [item for kind, b in self._kinds.items() if self._ours(kind) for item in b]
         # Not locked yet, a heartbeat is what a lock needs: those go first among the rest.
         first = self.source is None
@@ -97,8 +110,12 @@ class Newest:
                        if not self._ours(kind) for item in b), reverse=True)
         room = max(0, self.total - len(ours))
         self.superseded += max(0, len(rest) - room)
-        for _, datagram in sorted(ours + [(n, d) for _, n, d in rest[:room]]):
-            yield datagram
+        newest = sorted((b[-1][0] for kind, b in self._kinds.items()
+                         if (self._ours(kind) if not first else _has_heartbeat(kind))),
+                        reverse=True)[:MAX_NEWEST]
+        must = set(newest)
+        for n, datagram in sorted(ours + [(n, d) for _, n, d in rest[:room]]):
+            yield datagram, n in must
 
 
 def _has_heartbeat(kind: Kind) -> bool:
