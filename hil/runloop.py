@@ -53,7 +53,20 @@ log = logging.getLogger("stewart_hil.run")
 
 # Leg speed by a forward difference of IK along the command velocity (s).
 _SPEED_DT = 1e-4
-_DYN_CHUNK = 50
+# A live source's model forces are computed in batches: the call's fixed cost (0.5 ms
+# here, 1 ms and more when ticks are far apart and the caches cold) dwarfs a row's
+# (9 µs). At 50 Hz a batch of 128 lands on under 1 % of ticks; the batch shrinks with
+# the period (32 at 200 Hz, some 1.5 ms cold), so that it fits in a tick's slack. A
+# tick already half a period late leaves it to a later tick (until four batches wait).
+_DYN_CHUNK = 128
+_DYN_CHUNK_HZ = 50.0
+_DYN_MIN_CHUNK = 16
+_DYN_LATE_PERIODS = 0.5
+
+
+def dynamics_chunk(rate_hz: float) -> int:
+    """Rows per batch of a live source's model forces at ``rate_hz``."""
+    return max(_DYN_MIN_CHUNK, min(_DYN_CHUNK, round(_DYN_CHUNK * _DYN_CHUNK_HZ / rate_hz)))
 
 
 @dataclass
@@ -180,14 +193,17 @@ class Runner:
                 if max(known) >= 0.99 * self.config.actuator.max_force_n:
                     pk.saturated_ticks += 1
 
-    def _model_dynamics(self, flush: bool = False) -> None:
-        """Model forces of commands that were not planned ahead (live sources), in chunks."""
-        rows = self._peaks.dyn_rows
-        if not rows or (len(rows) < _DYN_CHUNK and not flush):
+    def _model_dynamics(self, flush: bool = False, late: bool = False) -> None:
+        """Model forces of commands that were not planned ahead (live sources), in chunks:
+        one chunk a tick at most, none on a late tick unless four are waiting; all at
+        the end (``flush``)."""
+        rows, chunk = self._peaks.dyn_rows, dynamics_chunk(self.rate_hz)
+        if not rows or (not flush and (len(rows) < chunk or (late and len(rows) < 4 * chunk))):
             return
-        self._add_dynamics(np.array([r[0] for r in rows]), np.array([r[1] for r in rows]),
-                           np.array([r[2] for r in rows]))
-        rows.clear()
+        batch = rows if flush else rows[:chunk]
+        self._add_dynamics(np.array([r[0] for r in batch]), np.array([r[1] for r in batch]),
+                           np.array([r[2] for r in batch]))
+        del rows[:len(batch)]
 
     def _add_dynamics(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> None:
         res = inverse_dynamics(self.platform, self.mass, q, qd, qdd)
@@ -356,7 +372,8 @@ class Runner:
                 pk.leg_speed = max(pk.leg_speed, last_speed)
                 if not planned:
                     pk.dyn_rows.append((list(pose), list(vel), list(acc)))
-                    self._model_dynamics()
+                    self._model_dynamics(late=self.clock.now() - tick.deadline_s
+                                         > _DYN_LATE_PERIODS * period)
                 cmd = [float(v) for v in pose]
                 phase = source.phase(tm)
                 track.add(t + sent_late, cmd, None if meas is None else [float(v) for v in meas],

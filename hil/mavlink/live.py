@@ -30,7 +30,7 @@ import numpy.typing as npt
 from hil.config import Config
 from hil.errors import WorkspaceError
 from hil.geometry import Platform
-from hil.kinematics import pose_jacobian
+from hil.kinematics import ik_one
 from hil.mavlink.cue import CueState, MotionCue
 from hil.mavlink.frames import VehicleSample
 from trajectories import preflight
@@ -58,6 +58,24 @@ REST_TOL = 1e-7
 MAX_SETTLE_TICKS = 50
 # The event log is for people; a flapping feed must not grow it without end.
 MAX_EVENTS = 500
+
+
+# The fastest leg by a central difference of the scalar IK along the velocity: ten
+# times cheaper per tick than the Jacobian, and within 1e-8 m/s of it for the
+# platform's speeds (the step's error is second order). A leg is over a limit when it
+# is more than LEG_SPEED_TOL past it: the follower holds legs to the limit exactly.
+_SPEED_STEP_S = 1e-4
+LEG_SPEED_TOL = 1e-7
+
+
+def leg_speed(platform: Platform, pose: Array, vel: Array) -> float:
+    """The largest |l̇| of the six legs at ``pose`` moving at ``vel`` (m/s)."""
+    h = _SPEED_STEP_S
+    p = pose.tolist()
+    dv = (vel * h).tolist()
+    ahead = ik_one(platform, [a + b for a, b in zip(p, dv, strict=True)])
+    behind = ik_one(platform, [a - b for a, b in zip(p, dv, strict=True)])
+    return max(abs(a - b) for a, b in zip(ahead, behind, strict=True)) / (2.0 * h)
 
 
 def _far(a: Array, b: Array) -> bool:
@@ -103,6 +121,7 @@ class LiveMotion:
         self.period_s = 1.0 / rate_hz
         self.follow_for_s = duration_s
         self.neutral = np.asarray(platform.neutral_pose, dtype=np.float64)
+        self._neutral = self.neutral.tolist()
         self.home = np.zeros(6)
         self._vmax = config.actuator.max_speed_m_s
         zero = np.zeros(6)
@@ -139,7 +158,8 @@ class LiveMotion:
         self.samples = 0
         self.events: list[tuple[float, str]] = []
         self.events_dropped = 0
-        self._err_sq = np.zeros(2)
+        self._err_sq_m = 0.0  # sums of squared tracking errors
+        self._err_sq_rad = 0.0
         self._err_n = 0
         self.max_err_m = 0.0
         self.max_err_rad = 0.0
@@ -323,22 +343,23 @@ class LiveMotion:
         return off <= NEUTRAL_TOL and _at_rest(state, NEUTRAL_TOL)
 
     def _track(self, state: State, aim: Array) -> None:
+        # In plain floats: a dozen small numpy calls here cost more than the arithmetic.
         pose, vel, _ = state
-        e = np.abs(pose - aim)
-        self.max_err_m = max(self.max_err_m, float(e[:3].max()))
-        self.max_err_rad = max(self.max_err_rad, float(e[3:].max()))
-        self._err_sq += (float(np.sum(e[:3] ** 2)), float(np.sum(e[3:] ** 2)))
-        self._err_n += 1
-        d = np.abs(pose - self.neutral)
-        self.max_dev_m = max(self.max_dev_m, float(d[:3].max()))
-        self.max_dev_rad = max(self.max_dev_rad, float(d[3:].max()))
+        p = pose.tolist()
+        e = [abs(x - y) for x, y in zip(p, aim.tolist(), strict=True)]
+        self.max_err_m = max(self.max_err_m, e[0], e[1], e[2])
+        self.max_err_rad = max(self.max_err_rad, e[3], e[4], e[5])
+        self._err_sq_m += e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
+        self._err_sq_rad += e[3] * e[3] + e[4] * e[4] + e[5] * e[5]
+        d = [abs(x - y) for x, y in zip(p, self._neutral, strict=True)]
+        self.max_dev_m = max(self.max_dev_m, d[0], d[1], d[2])
+        self.max_dev_rad = max(self.max_dev_rad, d[3], d[4], d[5])
         # The follower holds every leg to the planner's leg speed (the cue may ask
         # more); counted here from the state sent, so summary.json shows that it did.
-        _, jac = pose_jacobian(self.platform, pose[None, :])
-        leg = float(np.max(np.abs(jac[0] @ vel)))
+        leg = leg_speed(self.platform, pose, vel)
         self.peak_leg_speed = max(self.peak_leg_speed, leg)
-        self.over_leg_limit_ticks += leg > self.config.planner.max_leg_speed_m_s
-        self.over_actuator_ticks += leg > self._vmax
+        self.over_leg_limit_ticks += leg > self.config.planner.max_leg_speed_m_s + LEG_SPEED_TOL
+        self.over_actuator_ticks += leg > self._vmax + LEG_SPEED_TOL
 
     def _watch(self, t_s: float, ok: bool, state: State) -> None:
         """Feed and cue transitions in run time, and how long the easing took."""
@@ -381,8 +402,8 @@ class LiveMotion:
             "samples": self.samples,
             "tracking_max_err_mm": self.max_err_m * 1000.0,
             "tracking_max_err_deg": math.degrees(self.max_err_rad),
-            "tracking_rms_err_mm": math.sqrt(self._err_sq[0] / n) * 1000.0,
-            "tracking_rms_err_deg": math.degrees(math.sqrt(self._err_sq[1] / n)),
+            "tracking_rms_err_mm": math.sqrt(self._err_sq_m / n) * 1000.0,
+            "tracking_rms_err_deg": math.degrees(math.sqrt(self._err_sq_rad / n)),
             "max_excursion_mm": self.max_dev_m * 1000.0,
             "max_excursion_deg": math.degrees(self.max_dev_rad),
             "peak_leg_speed_m_s": self.peak_leg_speed,
