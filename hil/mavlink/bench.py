@@ -1,19 +1,16 @@
-"""``stewart-hil bench`` section "mavlink": feed-to-setpoint latency and the input rate
-the bridge keeps up with. Measures, never asserts.
+"""``stewart-hil bench`` section "mavlink": feed-to-setpoint latency, the tick's cost and
+the input rate the bridge keeps up with. Measures, never asserts.
 
-The bridge side is the tick ``stewart-hil follow`` runs, with its own classes:
-:class:`MavlinkFeed` → :class:`MotionCue` → :class:`LiveMotion` (the
-:class:`Follower`) → the run loop's IK and workspace guard → a ``mirror``
-backend write, on real UDP over 127.0.0.1. Three thin recorders watch it: the
-feed's poll (when, and which sample it returned, read back from the tag in
-the sample; see :mod:`hil.mavlink.benchvehicle`), the backend's write (when
-the setpoint is ready for the backend) and the clock (each tick's deadline,
-wake-up and end of work). Times are ``time.perf_counter`` (CLOCK_MONOTONIC on
-Linux, shared by both processes).
+The bridge side is the tick ``stewart-hil follow`` runs, with its own classes
+and recorders (:mod:`hil.mavlink.benchsession`): feed → cue → follower → the run
+loop's IK and workspace guard → a backend write, on real UDP over 127.0.0.1.
 
 - processing: on a stepped clock, a sample is sent from this process right
   before each tick; the tick polls it at once: socket → decode → cue →
-  follower → IK → guard → write;
+  follower → IK → guard → write. Then the same under a flood
+  (``FLOOD_PER_S``: that many samples/s, a burst of them before each tick, the
+  tick to use the newest). Each with the tick's work and that work less the
+  follower's share;
 - end to end: on the wall clock at 50 Hz, the vehicle (a second process, so
   it takes no GIL from the bridge) sends at random gaps of 1–1.5 periods, so
   each sample waits for the next tick as it would from a real vehicle;
@@ -24,249 +21,129 @@ Linux, shared by both processes).
   is clean with neither, no overrun and the bridge still running at its
   end; a failing rate is tried once more (a shared host stalls). When the
   run loop stops on a stall (its ``max_stall_s``), the rates it did not
-  reach go on in a new session.
+  reach go on in a new session;
+- tick rates (:mod:`hil.mavlink.benchfollow`): the end-to-end latency at 50, 100
+  and 200 Hz, and a minute of following at 200 Hz on ``mirror`` and on ``can``.
 """
 
 from __future__ import annotations
 
-import json
-import select
 import socket
-import subprocess
-import sys
 import time
 from typing import Any
 
 import numpy as np
 
-from hil.backends.base import BackendOptions, Setpoint
-from hil.backends.mirror import MirrorBackend
-from hil.clock import SteppedClock, WallClock
+from hil.clock import SteppedClock
 from hil.config import Config
-from hil.errors import InputError, StewartError
+from hil.errors import InputError
 from hil.geometry import Platform
-from hil.kinematics import ik_one
-from hil.mavlink.benchstats import end_to_end, input_rate, stats, verdict
-from hil.mavlink.benchvehicle import Segment, pack_sample, yaw_tag
-from hil.mavlink.cue import MotionCue
-from hil.mavlink.feed import MavlinkFeed
-from hil.mavlink.frames import VehicleSample
-from hil.mavlink.live import LiveMotion
+from hil.mavlink.benchfollow import FOLLOW_S, TICK_RATES_HZ, follow_rates, latency_row
+from hil.mavlink.benchsession import (
+    BACKENDS,
+    TICK_HZ,
+    TaggedFeed,
+    lock,
+    make_backend,
+    open_feed,
+    runner,
+    session,
+    written_ticks,
+)
+from hil.mavlink.benchstats import end_to_end, follower_per_tick, input_rate, stats, verdict
+from hil.mavlink.benchvehicle import Segment, pack_sample
 from hil.mavlink.sender import MotionSender
-from hil.runloop import Runner
 
-TICK_HZ = 50.0
 RATES_PER_S = (50.0, 200.0, 1000.0, 2000.0, 5000.0, 10000.0, 20000.0)
+FLOOD_PER_S = 2000.0
 _WARMUP_S = 2.5  # the cue's fade-in (2 s) is over before anything is measured
-_TIMEOUT_S = 120.0
 
 
-class _TaggedFeed:
-    """The real feed, with each poll's time and the tag of the sample it returned."""
+class _SendingClock(SteppedClock):
+    """A stepped clock that sends the next burst of datagrams right before each tick's
+    work, and notes when each tick's work began and ended."""
 
-    def __init__(self, feed: MavlinkFeed) -> None:
-        self.feed = feed
-        self.polls: list[tuple[float, float, int, int]] = []  # start, end, tag or -1, accepted
-
-    @property
-    def ok(self) -> bool:
-        return self.feed.ok
-
-    def poll(self) -> VehicleSample | None:
-        t0 = time.perf_counter()
-        s = self.feed.poll()
-        t1 = time.perf_counter()
-        tag = -1 if s is None else yaw_tag(s.attitude_rad[2])
-        self.polls.append((t0, t1, tag, self.feed.accepted.get("ATTITUDE", 0)))
-        return s
-
-
-class _TimedMirror(MirrorBackend):
-    """The mirror backend; notes when each setpoint reaches it, and after which poll."""
-
-    def __init__(self, config: Config, platform: Platform, feed: _TaggedFeed) -> None:
-        strokes = [float(v) for v in platform.stroke_of(
-            np.asarray(ik_one(platform, [float(v) for v in platform.neutral_pose])))]
-        # Starting at neutral: no ramp-in, the first tick already follows.
-        super().__init__(config, platform, BackendOptions({"start_stroke_m": strokes}))
-        self._feed = feed
-        self.writes: list[tuple[int, float]] = []
-
-    def write(self, setpoint: Setpoint) -> None:
-        self.writes.append((len(self._feed.polls) - 1, time.perf_counter()))
-        super().write(setpoint)
-
-
-class _TickClock(WallClock):
-    """The wall clock; records each tick's deadline, wake-up and end of work."""
-
-    def __init__(self) -> None:
+    def __init__(self, sock: socket.socket, bursts: list[list[bytes]]) -> None:
         super().__init__()
-        self.ticks: list[list[float]] = []  # due, wake, work end
+        self._sock = sock
+        self._bursts = bursts
+        self.start: list[float] = []  # the send of each burst's newest datagram
+        self.ticks: list[list[float]] = []  # (nan), work start, work end: as TickClock's
 
     def sleep_until(self, t_s: float) -> None:
         now = time.perf_counter()
         if self.ticks:
             self.ticks[-1][2] = now
         super().sleep_until(t_s)
-        self.ticks.append([t_s, time.perf_counter(), float("nan")])
-
-
-class _SendingClock(SteppedClock):
-    """A stepped clock that sends the next datagram right before each tick's work."""
-
-    def __init__(self, sock: socket.socket, data: list[bytes]) -> None:
-        super().__init__()
-        self._sock = sock
-        self._data = data
-        self.start: list[float] = []
-
-    def sleep_until(self, t_s: float) -> None:
-        super().sleep_until(t_s)
-        if len(self.start) < len(self._data):
+        if len(self.start) < len(self._bursts):
+            burst = self._bursts[len(self.start)]
+            for d in burst[:-1]:
+                self._sock.send(d)
             t = time.perf_counter()
-            self._sock.send(self._data[len(self.start)])
+            self._sock.send(burst[-1])
             self.start.append(t)
+        self.ticks.append([float("nan"), time.perf_counter(), float("nan")])
 
 
-def _open_feed(config: Config) -> tuple[MavlinkFeed, int]:
-    feed = MavlinkFeed("udpin:127.0.0.1:0", config.mavlink, clock=time.perf_counter)
-    addr = feed.local_address
-    assert addr is not None
-    return feed, addr[1]
+def processing(config: Config, platform: Platform, ticks: int = 1500, skip: int = 20,
+               per_tick: int = 1) -> dict[str, Any]:
+    """Send → the setpoint ready, the tick polling right after the send (stepped clock).
 
-
-def _lock(feed: MavlinkFeed, deadline_s: float) -> None:
-    while feed.source is None:
-        if time.perf_counter() > deadline_s:
-            raise StewartError("bench: the feed saw no vehicle heartbeat")
-        feed.poll()
-        time.sleep(0.002)
-
-
-def _runner(config: Config, platform: Platform, feed: _TaggedFeed, clock: Any,
-            backend: _TimedMirror, rate_hz: float) -> Runner:
-    cue = MotionCue(config.cueing, config.mavlink, platform.neutral_pose)
-
-    def factory(start: np.ndarray) -> LiveMotion:
-        return LiveMotion(feed, cue, config, platform, start, rate_hz=rate_hz)
-
-    return Runner(config, platform, backend, clock, factory, rate_hz=rate_hz)
-
-
-def _ticks(feed: _TaggedFeed, backend: _TimedMirror) -> list[tuple[int, float]]:
-    """(poll index, write time) of each tick that polled and then wrote."""
-    out: list[tuple[int, float]] = []
-    last = -1
-    for poll_index, t in backend.writes:
-        if poll_index > last:
-            out.append((poll_index, t))
-            last = poll_index
-    return out
-
-
-def processing(config: Config, platform: Platform, ticks: int = 1500,
-               skip: int = 20) -> dict[str, Any]:
-    """Send → the setpoint ready, the tick polling right after the send (stepped clock)."""
+    ``per_tick`` datagrams go out before each tick (40: a 2000 samples/s flood at
+    50 Hz); the tick must use the newest, the last one sent.
+    """
     if ticks <= skip:
         raise InputError(f"bench processing: {ticks} ticks; allowed: more than {skip}")
-    feed, port = _open_feed(config)
+    if per_tick < 1:
+        raise InputError(f"bench processing: {per_tick} datagrams per tick; allowed: at least 1")
+    feed, port = open_feed(config)
+    follower: list[tuple[float, float]] = []
     try:
         with MotionSender(f"udpout:127.0.0.1:{port}") as sender, \
                 socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
             sender.heartbeat()
-            _lock(feed, time.perf_counter() + 5.0)
-            data = [pack_sample(sender, i, i / TICK_HZ) for i in range(ticks)]
+            lock(feed, time.perf_counter() + 5.0)
+            n = ticks * per_tick
+            data = [pack_sample(sender, i, i / (TICK_HZ * per_tick)) for i in range(n)]
+            bursts = [data[k * per_tick:(k + 1) * per_tick] for k in range(ticks)]
             sock.connect(("127.0.0.1", port))
-            tagged = _TaggedFeed(feed)
-            backend = _TimedMirror(config, platform, tagged)
-            clock = _SendingClock(sock, data)
-            runner = _runner(config, platform, tagged, clock, backend, TICK_HZ)
+            tagged = TaggedFeed(feed)
+            backend = make_backend("mirror", config, platform, tagged, TICK_HZ)
+            clock = _SendingClock(sock, bursts)
+            run = runner(config, platform, tagged, clock, backend, TICK_HZ, follower)
 
             def stop_when_sent(_k: int, _t: float) -> None:
                 if len(clock.start) >= ticks:
-                    runner.stop.reason = "bench"
-                    runner.stop.immediate = True
+                    run.stop.reason = "bench"
+                    run.stop.immediate = True
 
-            runner.on_tick = stop_when_sent
-            runner.run()
+            run.on_tick = stop_when_sent
+            run.run()
     finally:
         feed.close()
-    lat, poll_us, rest_us = [], [], []
+    work = np.asarray(clock.ticks, dtype=np.float64).reshape(-1, 3)
+    fol = follower_per_tick(work, follower)
+    lat, poll_us, rest_us, compute, less = [], [], [], [], []
     matched = 0
-    for k, (p, t_write) in enumerate(_ticks(tagged, backend)):
-        t0, t1, tag, _ = tagged.polls[p]
-        if tag != k or k >= len(clock.start):
-            continue  # the send had not landed by the poll: not this tick's sample
+    for k, (p, t_write) in enumerate(written_ticks(tagged, backend)):
+        t0, t1, tag = tagged.polls[p][:3]
+        if tag != (k + 1) * per_tick - 1 or k >= len(clock.start):
+            continue  # the newest had not landed by the poll: not this tick's sample
         matched += 1
         if k >= skip:
             lat.append(t_write - clock.start[k])
             poll_us.append(t1 - t0)
             rest_us.append(t_write - t1)
+            # The tick's work: from the end of its burst's sends to the end of its work.
+            j = int(np.searchsorted(work[:, 1], t0, side="right")) - 1
+            if j >= 0 and np.isfinite(work[j, 2]):
+                compute.append(work[j, 2] - work[j, 1])
+                less.append(work[j, 2] - work[j, 1] - fol[j])
     return {"latency_us": stats(lat, 1e6), "matched": matched, "sent": len(clock.start),
-            "feed_poll_us": stats(poll_us, 1e6), "cue_to_setpoint_us": stats(rest_us, 1e6)}
-
-
-def _session(config: Config, platform: Platform, segments: list[Segment],
-             seed: int) -> dict[str, Any]:
-    """One bridge run at 50 Hz on the wall clock against the vehicle process."""
-    feed, port = _open_feed(config)
-    job = {"port": port, "seed": seed,
-           "segments": [[s.label, s.rate_per_s, s.duration_s, s.random_phase] for s in segments]}
-    proc = subprocess.Popen([sys.executable, "-m", "hil.mavlink.benchvehicle"],
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-    try:
-        assert proc.stdin is not None
-        proc.stdin.write(json.dumps(job) + "\n")
-        proc.stdin.flush()
-        _receive(proc, "ready", feed)
-        _lock(feed, time.perf_counter() + 5.0)
-        tagged = _TaggedFeed(feed)
-        backend = _TimedMirror(config, platform, tagged)
-        clock = _TickClock()
-        runner = _runner(config, platform, tagged, clock, backend, TICK_HZ)
-        t0 = time.perf_counter() + 0.3  # the run loop is up and ticking by then
-        end = t0 + sum(s.duration_s for s in segments) + 2.0 / TICK_HZ
-
-        def stop_at_end(_k: int, _t: float) -> None:
-            if time.perf_counter() > end:
-                runner.stop.reason = "bench"
-                runner.stop.immediate = True
-
-        runner.on_tick = stop_at_end
-        proc.stdin.write(f"go {t0!r}\n")
-        proc.stdin.flush()
-        summary = runner.run().summary
-        log = json.loads(_receive(proc, "log", None))
-    finally:
-        feed.close()
-        try:
-            proc.wait(5.0)
-        except subprocess.TimeoutExpired:
-            proc.kill()  # our own child, by its handle
-            proc.wait()
-    stopped = summary["stopped_by"]
-    return {"log": log, "polls": tagged.polls, "ticks": _ticks(tagged, backend),
-            "clock": clock.ticks, "overruns": summary["overruns"],
-            "stopped_by": None if stopped == "bench" else stopped,
-            "faults": list(summary["faults"])}
-
-
-def _receive(proc: subprocess.Popen[str], word: str, feed: MavlinkFeed | None) -> str:
-    """The vehicle's next line, which must start with ``word``; the feed is polled meanwhile
-    (so it locks on the vehicle's heartbeat while the vehicle packs)."""
-    assert proc.stdout is not None
-    deadline = time.perf_counter() + _TIMEOUT_S
-    while not select.select([proc.stdout], [], [], 0.005)[0]:
-        if feed is not None:
-            feed.poll()
-        if proc.poll() is not None or time.perf_counter() > deadline:
-            raise StewartError(f"bench: the vehicle process ended (exit {proc.poll()}) "
-                               f"before '{word}'")
-    kind, _, body = proc.stdout.readline().strip().partition(" ")
-    if kind != word:
-        raise StewartError(f"bench: the vehicle process said {kind} {body[:200]}")
-    return body
+            "feed_poll_us": stats(poll_us, 1e6), "cue_to_setpoint_us": stats(rest_us, 1e6),
+            "tick_compute_us": stats(compute, 1e6), "tick_less_follower_us": stats(less, 1e6),
+            "superseded": feed.superseded, "over_budget": feed.over_budget,
+            "budget_polls": feed.budget_polls}
 
 
 def rate_ladder(config: Config, platform: Platform, rates: tuple[float, ...] = RATES_PER_S,
@@ -281,6 +158,7 @@ def rate_ladder(config: Config, platform: Platform, rates: tuple[float, ...] = R
         raise InputError(f"bench rates {rates!r}: allowed: distinct, rising, at least one")
     best: dict[float, dict[str, Any]] = {}
     e2e: dict[str, Any] | None = None
+    e2e_row: dict[str, Any] | None = None
     sessions: list[dict[str, Any]] = []
     todo = list(rates)
     for attempt in range(1, attempts + 1):
@@ -291,9 +169,10 @@ def rate_ladder(config: Config, platform: Platform, rates: tuple[float, ...] = R
                 segs.append(Segment("end-to-end", TICK_HZ, e2e_s, random_phase=True))
             first = len(segs)
             segs += [Segment(f"{r:g}/s", r, seconds) for r in pending]
-            sess = _session(config, platform, segs, seed + len(sessions))
+            sess = session(config, platform, segs, seed + len(sessions))
             if e2e is None:
                 e2e = end_to_end(sess, 1)
+                e2e_row = latency_row(sess, 1, "end-to-end")
             sessions.append({"attempt": attempt, "rates": pending, "stopped_by": sess["stopped_by"],
                              "faults": sess["faults"], "overruns": sess["overruns"]})
             done = 0
@@ -318,23 +197,42 @@ def rate_ladder(config: Config, platform: Platform, rates: tuple[float, ...] = R
             break
         highest = row["rate_per_s"]
     return {"end_to_end_ms": e2e, "verdicts": {f"{r['rate_per_s']:g}/s": verdict(r) for r in table},
-            "input_rates": table, "highest_rate_no_backlog_per_s": highest, "sessions": sessions}
+            "input_rates": table, "highest_rate_no_backlog_per_s": highest, "sessions": sessions,
+            "e2e_session": e2e_row}
 
 
 def run_bench(config: Config, platform: Platform, *, processing_ticks: int = 1500,
               e2e_s: float = 15.0, rates: tuple[float, ...] = RATES_PER_S,
               rate_s: float = 2.0, warmup_s: float = _WARMUP_S,
-              attempts: int = 2) -> dict[str, Any]:
+              attempts: int = 2, flood_per_s: float = FLOOD_PER_S,
+              tick_rates: tuple[float, ...] = TICK_RATES_HZ, follow_s: float = FOLLOW_S,
+              follow_backends: tuple[str, ...] = BACKENDS) -> dict[str, Any]:
     out: dict[str, Any] = {
         "tick_hz": TICK_HZ,
         "vehicle": "second process (python -m hil.mavlink.benchvehicle); one datagram per sample "
                    "(HIGHRES_IMU + ATTITUDE), packed ahead; 127.0.0.1 UDP",
+        "poll_budget_ms": config.mavlink.poll_budget_s * 1000.0,
     }
     proc = processing(config, platform, processing_ticks)
     out["processing_us"] = proc["latency_us"]
     out["processing_matched"] = f"{proc['matched']}/{proc['sent']}"
     out["processing_feed_poll_us"] = proc["feed_poll_us"]
     out["processing_cue_to_setpoint_us"] = proc["cue_to_setpoint_us"]
-    out.update(rate_ladder(config, platform, rates, rate_s, e2e_s=e2e_s, warmup_s=warmup_s,
-                           attempts=attempts))
+    out["processing_tick_us"] = proc["tick_compute_us"]
+    out["processing_tick_less_follower_us"] = proc["tick_less_follower_us"]
+    per_tick = max(1, round(flood_per_s / TICK_HZ))
+    flood = processing(config, platform, processing_ticks, per_tick=per_tick)
+    key = f"processing_flood_{flood_per_s:g}"
+    out[f"{key}_us"] = flood["latency_us"]
+    out[f"{key}_matched"] = f"{flood['matched']}/{flood['sent']}"
+    out[f"{key}_feed_poll_us"] = flood["feed_poll_us"]
+    out[f"{key}_tick_us"] = flood["tick_compute_us"]
+    out[f"{key}_tick_less_follower_us"] = flood["tick_less_follower_us"]
+    out[f"{key}_undecoded"] = {k: flood[k] for k in ("superseded", "over_budget", "budget_polls")}
+    ladder = rate_ladder(config, platform, rates, rate_s, e2e_s=e2e_s, warmup_s=warmup_s,
+                         attempts=attempts)
+    e2e50 = ladder.pop("e2e_session")
+    out.update(ladder)
+    out.update(follow_rates(config, platform, e2e50, tick_rates=tick_rates, e2e_s=e2e_s,
+                            follow_s=follow_s, backends=follow_backends, warmup_s=warmup_s))
     return out

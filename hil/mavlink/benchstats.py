@@ -3,8 +3,10 @@
 Pure: no socket, no clock. A session is the vehicle's log (send start and end
 of every sample, its segment, the schedule's start time) plus, for each tick
 that polled and wrote, the poll's start and end, the tag it returned (-1:
-nothing new), the feed's accepted count, the write time, and the tick's
-deadline, wake-up and end of work. Times are seconds on one monotonic clock.
+nothing new), how many samples the feed had received by then (read off the
+socket: decoded, or left undecoded as superseded) and, optionally, how many of
+them it decoded, the write time, and the tick's deadline, wake-up and end of
+work. Times are seconds on one monotonic clock.
 
 A tick has a **backlog** when samples were sent since the previous poll and
 the sample it used is older than the newest one whose send had completed
@@ -13,6 +15,10 @@ or the newest was lost to a full socket. It is **stale** when the sample it
 used is older than one send period (or the vehicle's actual gap, when the
 vehicle itself was late: not the bridge's doing) + the tick's processing +
 ``AGE_SLACK_S``. An **overrun**: the tick's work ended after the next deadline.
+A tick's **compute** is its wake-up to the end of its work; the **follower's
+share** is the time spent in ``Follower.update`` calls that began within it
+(a session's ``follower``: the start and length of each call), and the
+**rest** is compute less that share.
 """
 
 from __future__ import annotations
@@ -35,6 +41,19 @@ def stats(values: list[float] | np.ndarray, scale: float) -> dict[str, float | i
             "mean": round(float(a.mean()), 3), "max": round(float(a.max()), 3), "n": int(a.size)}
 
 
+def follower_per_tick(clock: np.ndarray, calls: list[tuple[float, float]] | None) -> np.ndarray:
+    """Seconds in the follower per clock row (due, wake, work end): the calls that began
+    between its wake-up and the next one."""
+    out = np.zeros(clock.shape[0])
+    if not calls or clock.shape[0] == 0:
+        return out
+    c = np.asarray(calls, dtype=np.float64).reshape(-1, 2)
+    k = np.searchsorted(clock[:, 1], c[:, 0], side="right") - 1
+    ok = k >= 0
+    np.add.at(out, k[ok], c[ok, 1])
+    return out
+
+
 def tick_table(sess: dict[str, Any]) -> dict[str, np.ndarray]:
     """Per tick that polled and wrote: poll start/end, used tag, write time, tick timing."""
     polls = sess["polls"]
@@ -43,9 +62,36 @@ def tick_table(sess: dict[str, Any]) -> dict[str, np.ndarray]:
     a = np.asarray(rows, dtype=np.float64).reshape(-1, 4)
     # The tick a poll belongs to: the last wake-up before it.
     k = np.searchsorted(clock[:, 1], a[:, 0], side="right") - 1
+    follower = follower_per_tick(clock, sess.get("follower"))
     return {"poll_start": a[:, 0], "poll_end": a[:, 1], "tag": a[:, 2].astype(np.int64),
             "write": a[:, 3], "due": clock[k, 0], "wake": clock[k, 1], "work_end": clock[k, 2],
-            "accepted": np.asarray([polls[p][3] for p, _ in sess["ticks"]], dtype=np.int64)}
+            "follower": follower[k],
+            "received": np.asarray([polls[p][3] for p, _ in sess["ticks"]], dtype=np.int64),
+            "decoded": np.asarray([polls[p][4] if len(polls[p]) > 4 else polls[p][3]
+                                   for p, _ in sess["ticks"]], dtype=np.int64)}
+
+
+def _p99_us(values: np.ndarray) -> float | None:
+    v = values[np.isfinite(values)]
+    return round(float(np.percentile(v, 99)) * 1e6, 1) if v.size else None
+
+
+def tick_timing(sess: dict[str, Any], lo_s: float = -np.inf, hi_s: float = np.inf) -> dict[str, Any]:
+    """Every tick of a session woken in [lo_s, hi_s]: how late, how long, how often over."""
+    clock = np.asarray(sess["clock"], dtype=np.float64).reshape(-1, 3)
+    follower = follower_per_tick(clock, sess.get("follower"))
+    period = 1.0 / float(sess["tick_hz"])
+    sel = (clock[:, 1] >= lo_s) & (clock[:, 1] <= hi_s) & np.isfinite(clock[:, 2])
+    due, wake, end = clock[sel, 0], clock[sel, 1], clock[sel, 2]
+    compute, fol = end - wake, follower[sel]
+    return {
+        "ticks": int(sel.sum()),
+        "overruns": int(np.sum(end > due + period)),
+        "late_ms": {k: v for k, v in stats(wake - due, 1e3).items() if k != "mean"},
+        "tick_compute_us": {k: v for k, v in stats(compute, 1e6).items() if k != "mean"},
+        "follower_us": {k: v for k, v in stats(fol, 1e6).items() if k != "mean"},
+        "rest_us": {k: v for k, v in stats(compute - fol, 1e6).items() if k != "mean"},
+    }
 
 
 def end_to_end(sess: dict[str, Any], segment_index: int) -> dict[str, Any]:
@@ -67,16 +113,16 @@ def end_to_end(sess: dict[str, Any], segment_index: int) -> dict[str, Any]:
 
 
 def _lost_by(t: dict[str, np.ndarray], p: int) -> int:
-    """Samples lost (sent, never accepted) up to the tag poll ``p`` returned.
+    """Samples lost (sent, never received) up to the tag poll ``p`` returned.
 
     The socket keeps the order and the feed keeps the newest, so when a poll
     returned tag u, every tag up to u had been read or lost by then.
     """
-    return 0 if p < 0 else int(t["tag"][p] + 1 - t["accepted"][p])
+    return 0 if p < 0 else int(t["tag"][p] + 1 - t["received"][p])
 
 
 def _received(t: dict[str, np.ndarray], lo: int, hi: int) -> int | None:
-    """Samples ``lo..hi`` accepted by the feed; None if no poll got as far as ``hi``."""
+    """Samples ``lo..hi`` the feed received; None if no poll got as far as ``hi``."""
     used = t["tag"]
     after = np.flatnonzero(used >= hi)
     if after.size == 0:
@@ -111,8 +157,9 @@ def input_rate(sess: dict[str, Any], segments: list[Segment], k: int,
     bound = gap + (t["write"] - t["poll_start"]) + AGE_SLACK_S
     stale = used & (age > bound)
     overrun = t["work_end"] > t["due"] + period
-    compute = (t["work_end"] - t["wake"])[sel]
-    compute = compute[np.isfinite(compute)]
+    whole = (t["work_end"] - t["wake"])[sel]
+    fol = t["follower"][sel]
+    compute = whole[np.isfinite(whole)]
     first, last = float(start[idx[0]]), float(done[idx[-1]])
     n_bl, n_stale, n_over = int(backlog[sel].sum()), int(stale[sel].sum()), int(overrun[sel].sum())
     # The bridge polled to the end of the segment (it did not stop on a stall).
@@ -124,10 +171,14 @@ def input_rate(sess: dict[str, Any], segments: list[Segment], k: int,
         "sender_late_max_ms": round(1e3 * float(np.max(
             start[idx] - (log["t0"] + np.asarray(log["offsets"])[idx]))), 3),
         "received": _received(t, int(idx[0]), int(idx[-1])),
+        # Of the polls in the segment: what their decodes added (the rest were superseded).
+        "decoded": int(t["decoded"][sel][-1] - t["decoded"][sel][0]) if sel.sum() > 1 else 0,
         "ticks": int(sel.sum()),
         "age_ms": {kk: v for kk, v in stats(age[sel & used], 1e3).items() if kk != "mean"},
         "tick_compute_p99_us": round(float(np.percentile(compute, 99)) * 1e6, 1)
         if compute.size else None,
+        "follower_p99_us": _p99_us(np.where(np.isfinite(whole), fol, np.nan)),
+        "tick_less_follower_p99_us": _p99_us(whole - fol),
         "overruns": n_over,
         "backlog_ticks": n_bl,
         "stale_ticks": n_stale,

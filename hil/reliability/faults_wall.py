@@ -279,10 +279,15 @@ def sc_feed_flood(config: Config, platform: Platform, out: Path) -> Result:
         return {"kept following (no feed loss)": f["loss_events"] == 0,
                 "no stall fault": not any("stalled" in x for x in s.get("faults", [])),
                 "parked at home": at_home(rows)}
+    # The flood outlasts the run (it is stopped when the run ends): a sender that ended
+    # first would be a feed loss in the park, the sender's doing, not the flood's. With
+    # 14 s of flood for the 10 s run it ended 0.27 s before the run on an idle host,
+    # 0.23 s short of the loss timeout: a slower start of the run made it a loss.
+    duration_s = 10.0
     return _follow_scenario(
         "feed-flood", "MAVLink flood: 2000 samples/s (40× the normal rate) for the whole run",
         "keeps following, no stall; exit 0", out, platform,
-        [(0.0, ["--duration", "14", "--rate", "2000"])], 10.0, judge)
+        [(0.0, ["--duration", f"{duration_s + 30:g}", "--rate", "2000"])], duration_s, judge)
 
 
 def sc_feed_garbage(config: Config, platform: Platform, out: Path) -> Result:

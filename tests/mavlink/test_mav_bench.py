@@ -124,7 +124,8 @@ def test_backlog_rules(use: str) -> None:
 def test_section_figures(config: Config, platform: Platform) -> None:
     rates = (50.0, 1000.0)
     out = bench.run_bench(config, platform, processing_ticks=40, e2e_s=0.8, rates=rates,
-                          rate_s=0.4, warmup_s=0.3, attempts=1)
+                          rate_s=0.4, warmup_s=0.3, attempts=1, tick_rates=(50.0, 100.0, 200.0),
+                          follow_s=0.8, follow_backends=("mirror", "can"))
     assert out["tick_hz"] == 50.0
     # Processing: every tick found the sample sent right before it, by its tag.
     _finite_stats(out["processing_us"])
@@ -132,6 +133,18 @@ def test_section_figures(config: Config, platform: Platform) -> None:
     assert sent == 40 and matched > 0
     _finite_stats(out["processing_feed_poll_us"])
     _finite_stats(out["processing_cue_to_setpoint_us"])
+    # The tick's work holds the follower's share; less it, still something.
+    _finite_stats(out["processing_tick_us"])
+    _finite_stats(out["processing_tick_less_follower_us"])
+    assert out["processing_tick_less_follower_us"]["p50"] < out["processing_tick_us"]["p50"]
+    # Under the flood (40 datagrams a tick) the tick found the newest of its burst, and
+    # every other datagram was read and left undecoded or decoded: none went missing.
+    flood, fsent = (int(v) for v in out["processing_flood_2000_matched"].split("/"))
+    assert fsent == 40 and flood > 0
+    _finite_stats(out["processing_flood_2000_us"])
+    _finite_stats(out["processing_flood_2000_tick_us"])
+    undecoded = out["processing_flood_2000_undecoded"]
+    assert undecoded["superseded"] >= undecoded["over_budget"] >= 0
     # End to end: samples identified at their first setpoint; waiting can only add.
     e2e = out["end_to_end_ms"]
     _finite_stats(e2e)
@@ -146,10 +159,25 @@ def test_section_figures(config: Config, platform: Platform) -> None:
         assert r["tick_compute_p99_us"] > 0
         assert r["no_backlog"] == (r["backlog_ticks"] == 0 and r["stale_ticks"] == 0
                                    and r["overruns"] == 0)
+        assert r["follower_p99_us"] > 0 and r["tick_less_follower_p99_us"] > 0
     best = out["highest_rate_no_backlog_per_s"]
     assert best is None or best in rates
     if best is not None:
         assert all(r["no_backlog"] for r in rows if r["rate_per_s"] <= best)
+    # Tick rates: one latency row per rate on mirror, then the 200 Hz run on can; each
+    # sample waits for a tick, so a faster tick can only shorten the wait.
+    table = out["latency_by_tick_rate"]
+    assert [(r["tick_hz"], r["backend"]) for r in table] == [
+        (50.0, "mirror"), (100.0, "mirror"), (200.0, "mirror"), (200.0, "can")]
+    for r in table:
+        assert r["ticks"] > 0 and r["stopped_by"] is None, r
+        _finite_stats(r["latency_ms"])
+        assert r["latency_ms"]["n"] + r["latency_ms"]["superseded"] == r["latency_ms"]["sent"]
+        assert r["overruns"] >= 0 and r["tick_compute_us"]["n"] == r["ticks"]
+        assert r["rest_us"]["p50"] <= r["tick_compute_us"]["p50"]
+    runs = out["follow_200hz"]
+    assert set(runs) == {"mirror", "can"}
+    assert all(r["tick_hz"] == 200.0 and r["run"] == "follow 0.8 s" for r in runs.values())
 
 
 def test_attitude_bench_measures_the_lag_and_the_clips(config: Config, platform: Platform) -> None:
