@@ -54,6 +54,7 @@ endif
 lint: install
 	$(BIN)/ruff check .
 	$(BIN)/mypy
+	$(BIN)/python scripts/check_layers.py
 
 pytest: install firmware
 	$(BIN)/pytest -q -m "not vcan"

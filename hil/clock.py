@@ -9,6 +9,8 @@ from __future__ import annotations
 import time
 from typing import Protocol
 
+from hil.errors import InputError
+
 
 class Clock(Protocol):
     def now(self) -> float:
@@ -66,6 +68,4 @@ def make_clock(name: str) -> Clock:
         return WallClock()
     if name == "sim":
         return SteppedClock()
-    from hil.errors import InputError
-
     raise InputError(f"--clock {name!r}: allowed: wall, sim")

@@ -19,6 +19,7 @@ import ruckig
 from hil.config import Config
 from hil.errors import InputError
 from hil.geometry import Platform
+from trajectories import preflight
 from trajectories.planner import (
     DOFS,
     at_rest,
@@ -180,8 +181,6 @@ def plan_return(
     None if any would leave them. The first tick after ``t_s`` is one tick on
     along the brake, so the command's velocity and acceleration carry straight on.
     """
-    from trajectories import preflight
-
     zero = np.zeros(6)
     pose = np.asarray(state[0], dtype=np.float64)
     phases: list[Phase] = []
@@ -213,8 +212,6 @@ def plan_stop(state: State, config: Config, platform: Platform, t_s: float,
     """The last resort when no return home from ``state`` keeps the limits: the brake alone,
     checked against the workspace only (a leg may be asked for more than its speed and lag);
     None if even that would leave the workspace."""
-    from trajectories import preflight
-
     brake = plan_brake(state, config, rate_hz)
     if not preflight.check(brake, platform, rate_hz).ok:
         return None

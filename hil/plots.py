@@ -141,10 +141,10 @@ _FIGURES: dict[str, tuple[tuple[str, ...], Callable[..., Any]]] = {
 def plot_run(run_dir: Path, skipped: list[str] | None = None) -> list[Path]:
     """Every figure the telemetry has the columns for (a ``--telemetry slim`` run has
     only the lateness); the others are named in ``skipped`` with what they lacked."""
-    import matplotlib
+    import matplotlib  # lazy: matplotlib, only when plots are asked for
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: matplotlib
 
     path = run_dir / "telemetry.csv"
     data = read_telemetry(path)

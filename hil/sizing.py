@@ -16,6 +16,7 @@ import numpy as np
 
 from hil.config import Config
 from hil.geometry import Platform
+from hil.kinematics import leg_vectors
 from hil.statics import MassModel, static_leg_forces
 
 PAPER_MASS_KG = 34.0
@@ -38,8 +39,6 @@ class Row:
 
 
 def _leg_elevation_deg(platform: Platform, pose: np.ndarray) -> float:
-    from hil.kinematics import leg_vectors
-
     v = leg_vectors(platform, pose)[0]
     return float(np.degrees(np.arcsin(v[:, 2] / np.linalg.norm(v, axis=1))).mean())
 

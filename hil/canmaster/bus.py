@@ -21,8 +21,10 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import json
 import logging
 import math
+import subprocess
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -186,9 +188,6 @@ def kernel_bitrate(channel: str | None) -> int | None:
     path = Path("/sys/class/net") / channel
     if not path.exists():
         return None
-    import json
-    import subprocess
-
     try:
         r = subprocess.run(["ip", "-details", "-json", "link", "show", channel], capture_output=True,
                            text=True, timeout=5)

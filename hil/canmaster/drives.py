@@ -16,7 +16,7 @@ from hil.geometry import Platform
 
 def servo_calibration(config: Config) -> Any:
     """How the servos read the drives' pulses: the config's pulse range over the stroke."""
-    from firmware_proto import ServoCalibration
+    from firmware_proto import ServoCalibration  # lazy: drive-core, only where drives run here
 
     return ServoCalibration(config.pwm.min_pulse_us, config.pwm.max_pulse_us, config.actuator.stroke_m)
 
@@ -31,13 +31,13 @@ def make_plant(config: Config, platform: Platform, *, twin: bool,
     PyBullet's window (refused without a display, as on ``--backend sim``) and
     ``snapshot_dir`` is where :meth:`sim.plant.TwinPlant.snapshot` writes its PNGs.
     """
-    from firmware_proto import LeadScrewPlant
-    from firmware_proto.plant import ActuatorSpec
+    from firmware_proto import LeadScrewPlant  # lazy: drive-core
+    from firmware_proto.plant import ActuatorSpec  # lazy: drive-core
 
     act = config.actuator
     if twin:
-        from sim.plant import TwinPlant
-        from sim.twin import Twin
+        from sim.plant import TwinPlant  # lazy: pybullet, only for the twin
+        from sim.twin import Twin  # lazy: pybullet
 
         try:
             return TwinPlant(Twin(config, platform, gui=gui), servo_time_constant_s=act.time_constant_s,

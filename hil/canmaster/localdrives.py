@@ -16,6 +16,7 @@ from collections.abc import Callable
 from typing import Any
 
 from hil.canmaster.bus import open_bus
+from hil.canmaster.drives import make_plant, servo_calibration
 from hil.config import Config
 from hil.geometry import Platform
 
@@ -30,7 +31,7 @@ def servo_tau_s(plant: Any) -> float:
     spec = getattr(plant, "spec", None)
     if spec is not None:
         return float(spec.time_constant_s)
-    from firmware_proto.plant import ActuatorSpec
+    from firmware_proto.plant import ActuatorSpec  # lazy: drive-core
 
     return ActuatorSpec().time_constant_s
 
@@ -62,8 +63,7 @@ class LocalDrives:
                  twin: bool, gui: bool = False, snapshot_dir: str | None = None,
                  plant: Any = None, start_stroke_m: Any = None,
                  bus_wrap: Callable[[Any], Any] | None = None) -> None:
-        from firmware_proto import DriveGroup
-        from hil.canmaster.drives import make_plant, servo_calibration
+        from firmware_proto import DriveGroup  # lazy: drive-core
 
         self.twin = twin
         if plant is None:

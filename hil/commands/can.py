@@ -12,6 +12,7 @@ from typing import Any
 
 from hil.commands.common import config_and_platform
 from hil.errors import InputError
+from hil.scheduler import check_rate
 
 
 def _bus_arguments(p: argparse.ArgumentParser) -> None:
@@ -43,7 +44,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _settings(args: argparse.Namespace, config: Any) -> Any:
-    from hil.canmaster.bus import parse_can_opts, resolve_settings
+    from hil.canmaster.bus import parse_can_opts, resolve_settings  # lazy: python-can
 
     opts: dict[str, Any] = {k: getattr(args, k) for k in ("interface", "channel", "bitrate")
                             if getattr(args, k) is not None}
@@ -61,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _scan(args: argparse.Namespace, config: Any, settings: Any) -> int:
-    from hil.canmaster.scan import scan
+    from hil.canmaster.scan import scan  # lazy: canopen
 
     if not 0 <= args.listen <= 60:
         raise InputError(f"--listen {args.listen:g}: must be 0..60 s")
@@ -107,8 +108,7 @@ def _scan(args: argparse.Namespace, config: Any, settings: Any) -> int:
 
 
 def _probe(args: argparse.Namespace, config: Any, settings: Any) -> int:
-    from hil.canmaster.scan import probe
-    from hil.scheduler import check_rate
+    from hil.canmaster.scan import probe  # lazy: canopen
 
     rate = check_rate(config.scheduler.rate_hz if args.rate is None else float(args.rate))
     nodes = args.node or list(config.can.node_ids)

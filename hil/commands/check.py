@@ -13,6 +13,7 @@ from hil.commands.runcommon import tick_rate
 from hil.config import load_config
 from hil.errors import InputError, WorkspaceError
 from hil.geometry import Platform
+from trajectories.leg_limits import derive_limits, leg_rates, worst_combined_leg_speed
 
 _UNITS = ("m", "m", "m", "rad", "rad", "rad")
 
@@ -31,8 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _limits_table(config: object, platform: Platform, rate_hz: float) -> list[str]:
-    from trajectories.leg_limits import derive_limits, leg_rates, worst_combined_leg_speed
-    from trajectories.library import NAMES, build
+    from trajectories.library import NAMES, build  # lazy: ruckig (the planner)
     from trajectories.preflight import check
 
     limits = config.planner  # type: ignore[attr-defined]
@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     if args.trajectory is None:
         raise InputError("give a TRAJECTORY (test1, test1-fit, test2, spiral, or a .toml file)")
 
-    from trajectories.library import build
+    from trajectories.library import build  # lazy: ruckig (the planner)
     from trajectories.preflight import check
 
     traj = build(args.trajectory, config, platform, dof=args.dof, rate_hz=rate)

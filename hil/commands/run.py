@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 import numpy as np
@@ -77,8 +78,6 @@ def run_trajectory(
     result.summary["trajectory"] = name
     result.summary["realtime"] = rt
     if out_dir is not None:
-        import json
-
         (out_dir / "summary.json").write_text(json.dumps(result.summary, indent=2) + "\n")
     return result
 

@@ -46,11 +46,11 @@ def run(args: argparse.Namespace) -> int:
 
 def serve(args: argparse.Namespace, config: Config, platform: Platform) -> int:
     """The command with its configuration already loaded (the CAN bench passes its own)."""
-    from firmware_proto.group import parse_nodes
-    from firmware_proto.servos import open_bus, run_servos
-    from hil.canmaster.bus import check_bitrate
-    from hil.canmaster.drives import make_plant, servo_calibration
-    from hil.canmaster.echo import ECHOING_INTERFACES, EchoDroppingBus
+    from firmware_proto.group import parse_nodes  # lazy: drive-core
+    from firmware_proto.servos import open_bus, run_servos  # lazy: python-can
+    from hil.canmaster.bus import check_bitrate  # lazy: python-can
+    from hil.canmaster.drives import make_plant, servo_calibration  # lazy: drive-core
+    from hil.canmaster.echo import ECHOING_INTERFACES, EchoDroppingBus  # lazy: python-can
 
     try:
         nodes = parse_nodes(args.nodes)

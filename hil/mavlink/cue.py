@@ -23,6 +23,7 @@ from typing import Any, Literal
 import numpy as np
 
 from hil.geometry import Platform
+from hil.mavlink.attitude import workspace_reach
 from hil.mavlink.config import CueingConfig, MavlinkConfig
 from hil.mavlink.cueprofile import CueProfile, ProfiledCue, resolve
 from hil.mavlink.fade import Fade
@@ -55,8 +56,6 @@ class MotionCue:
             raise ValueError(f"mode {mode!r} given with a resolved {profile.mode!r} profile")
         reach = None
         if platform is not None and "attitude" in (profile.mode, getattr(profile.ground, "mode", "")):
-            from hil.mavlink.attitude import workspace_reach
-
             reach = workspace_reach(platform, math.radians(profile.air.yaw.limit_deg))
         self.profile = profile
         self.core = ProfiledCue(profile, neutral, dof=dof, reach=reach)

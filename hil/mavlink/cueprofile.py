@@ -30,6 +30,7 @@ import numpy as np
 
 from hil.configbase import build_section
 from hil.errors import ConfigError, InputError
+from hil.mavlink.attitude import AttitudeCue
 from hil.mavlink.config import AXES, CUEING_MODES, CueingConfig, CueingParams, Table
 from hil.mavlink.fade import Fade
 from hil.mavlink.frames import VehicleSample
@@ -211,8 +212,6 @@ def make_core(params: CueingParams, neutral: Array | tuple[float, ...], *, dof: 
               reach: Any = None) -> CueCore:
     """The core for ``params.mode``; ``reach`` (hil.mavlink.attitude.Reach) bounds attitude."""
     if params.mode == "attitude":
-        from hil.mavlink.attitude import AttitudeCue  # the washout path never needs it
-
         return AttitudeCue(params, neutral, reach=reach)
     return Washout(params, neutral, dof=dof)
 
