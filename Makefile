@@ -56,8 +56,12 @@ lint: install
 	$(BIN)/mypy
 	$(BIN)/python scripts/check_layers.py
 
+# Two workers, a test file each (its module fixtures stay in one process): the suite
+# waits on wall-clock runs and subprocesses more than it computes. PYTEST_WORKERS=0 runs
+# it in one process.
+PYTEST_WORKERS ?= 2
 pytest: install firmware
-	$(BIN)/pytest -q -m "not vcan"
+	$(BIN)/pytest -q -m "not vcan" -n $(PYTEST_WORKERS) --dist loadfile --durations=15
 
 # The socketcan tests need a kernel with CAN; this one has none, so they run in a
 # small VM with a real vcan0 when its script is there (CI), and skip otherwise.
