@@ -17,7 +17,8 @@ decoding), then decodes:
 What is left is superseded: counted, never decoded, never used. Decoded datagrams
 keep their arrival order, so per-message time checks see time run forward.
 :meth:`Newest.ordered` also marks the newest datagram of each of the source's kinds
-(before a lock: of each kind with a heartbeat), at most ``MAX_NEWEST`` of them: the
+(before a lock: of each kind with a heartbeat, then of each kind of those heartbeats'
+senders), at most ``MAX_NEWEST`` of them: the
 ones a poll out of time still decodes, so the newest sample wins. Only
 for datagram transports: on a byte stream (TCP, serial) a skipped chunk would
 break the framing, so there everything is decoded.
@@ -101,8 +102,9 @@ class Newest:
 
     def ordered(self) -> Iterator[tuple[bytes, bool]]:
         """The datagrams to decode in arrival order, each with whether it is the newest
-        of one of the source's kinds (unlocked: of a kind with a heartbeat; at most
-        ``MAX_NEWEST``, the most recent): those are decoded even past a time budget."""
+        of one of the source's kinds (unlocked: of a kind with a heartbeat, then of the
+        kinds of those heartbeats' senders; at most ``MAX_NEWEST``, the most recent):
+        those are decoded even past a time budget."""
         ours = [item for kind, b in self._kinds.items() if self._ours(kind) for item in b]
         # Not locked yet, a heartbeat is what a lock needs: those go first among the rest.
         first = self.source is None
@@ -110,9 +112,22 @@ class Newest:
                        if not self._ours(kind) for item in b), reverse=True)
         room = max(0, self.total - len(ours))
         self.superseded += max(0, len(rest) - room)
-        newest = sorted((b[-1][0] for kind, b in self._kinds.items()
-                         if (self._ours(kind) if not first else _has_heartbeat(kind))),
-                        reverse=True)[:MAX_NEWEST]
+        if first:
+            # Not locked: the heartbeats' newest, then the newest of every kind sent by
+            # those heartbeats' senders, since the lock can come within this poll and the
+            # vehicle's newest sample must not be lost to it.
+            senders = {(s, c) for kind in self._kinds for s, c, m in kind
+                       if (s, c, m) != JUNK_TAIL and m == _HEARTBEAT}
+            beats = sorted((b[-1][0] for kind, b in self._kinds.items() if _has_heartbeat(kind)),
+                           reverse=True)
+            theirs = sorted((b[-1][0] for kind, b in self._kinds.items()
+                             if kind and not _has_heartbeat(kind)
+                             and all(h != JUNK_TAIL and (h[0], h[1]) in senders for h in kind)),
+                            reverse=True)
+            newest = (beats + theirs)[:MAX_NEWEST]
+        else:
+            newest = sorted((b[-1][0] for kind, b in self._kinds.items() if self._ours(kind)),
+                            reverse=True)[:MAX_NEWEST]
         must = set(newest)
         for n, datagram in sorted(ours + [(n, d) for _, n, d in rest[:room]]):
             yield datagram, n in must

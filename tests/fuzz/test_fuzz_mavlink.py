@@ -35,7 +35,9 @@ from hil.mavlink.signing import NEW_STREAM_SLACK_TICKS, TICKS_PER_S, wall_ticks
 from hil.mavlink.triage import JUNK_TAIL, Newest, carries_heartbeat, headers
 from tests.fuzz.mavgen import Link, Motion, Packer, drain_to_sentinel, encode, motions
 
-CONFIG = MavlinkConfig()
+# Exact counts need every datagram decoded: a poll's time budget (test_mav_budget.py)
+# would leave some undecoded on a busy host, so here it is as long as allowed.
+CONFIG = MavlinkConfig(poll_budget_s=0.05)
 OWN = (CONFIG.system_id, CONFIG.component_id)
 KEY = bytes(range(7, 39))
 WRONG_KEY = bytes(range(8, 40))

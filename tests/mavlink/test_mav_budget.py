@@ -157,10 +157,11 @@ def test_a_flood_before_the_lock_still_locks_on_the_heartbeat() -> None:
         sender.heartbeat()
         _send_attitudes(sender, range(100))
         # 64 reads (DRAIN_BUDGETS); the heartbeat is the first of the floor's 8 decodes:
-        # locked at once, so the 7 attitudes after it are the vehicle's; 56 left.
+        # locked at once, so the 7 attitudes after it are the vehicle's, and so is the
+        # newest of the 64, marked before the lock as its sender's; 55 left.
         first = feed.poll()
-        assert feed.source == (1, 1) and feed.over_budget == 56
-        assert first is not None and _roll_tag(first.attitude_rad[0]) == 6
+        assert feed.source == (1, 1) and feed.over_budget == 55
+        assert first is not None and _roll_tag(first.attitude_rad[0]) == 62
         s = feed.poll()
         assert s is not None and _roll_tag(s.attitude_rad[0]) == 99
         assert feed.drops["before_lock"] == 0  # none decoded before the lock, none wasted

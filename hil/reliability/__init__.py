@@ -1,1 +1,0 @@
-"""Soak runs, fault injection and the checks behind them (issue 9)."""
