@@ -1,7 +1,9 @@
 """The ``stewart-hil`` command line.
 
-Each subcommand lives in ``hil/commands/<name>.py`` with ``add_parser(subparsers)``
-and ``run(args) -> int``; they are imported only when chosen, so ``stewart-hil ik``
+Each subcommand lives in a module with ``add_arguments(parser)`` and ``run(args) ->
+int``: ``hil/commands/<name>.py``, or for the lab's commands (bench, soak, faults)
+a module of ``lab``, named here by its path so that the product imports no lab
+code; they are imported only when chosen, so ``stewart-hil ik``
 never imports pybullet or python-can. Errors from :mod:`hil.errors` become one
 line on stderr and their exit code; this is the only place that exits.
 """
@@ -16,14 +18,15 @@ from collections.abc import Sequence
 
 from hil.errors import EXIT_USAGE, StewartError
 
-# name -> one-line help; the module hil.commands.<module> implements it.
+# name -> (module, one-line help); a bare module name is hil.commands.<module>.
 COMMANDS: dict[str, tuple[str, str]] = {
     "ik": ("ik", "inverse kinematics: six leg lengths per pose"),
     "fk": ("fk", "forward kinematics: the pose for six leg lengths"),
     "sizing": ("sizing", "the paper's actuator sizing beside the Jacobian statics"),
-    "bench": ("bench", "benchmarks: print a table and write JSON"),
-    "soak": ("soak", "long runs of the whole chain: limits, setpoints on the wire, memory"),
-    "faults": ("faults", "inject each fault mid-run; check the reaction, time to safe state, limits"),
+    "bench": ("lab.bench.command", "benchmarks: print a table and write JSON"),
+    "soak": ("lab.soak.command", "long runs of the whole chain: limits, setpoints on the wire, memory"),
+    "faults": ("lab.faults.command",
+               "inject each fault mid-run; check the reaction, time to safe state, limits"),
     "run": ("run", "run a trajectory through the whole chain on a backend"),
     "plot": ("plot", "PNG plots of a run directory"),
     "demo": ("demo", "the main job: the paper's tests and the spiral through the full chain"),
@@ -50,7 +53,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         if only is not None and name != only:
             sub.add_parser(name, help=help_text, add_help=False)
             continue
-        mod = importlib.import_module(f"hil.commands.{module}")
+        mod = importlib.import_module(module if "." in module else f"hil.commands.{module}")
         p = sub.add_parser(name, help=help_text, description=help_text)
         # Also after the command (`run test2 --config f.toml`); SUPPRESS keeps a
         # --config given before the command when this one is absent.

@@ -1,6 +1,6 @@
 """How still the host holds: a process that sleeps 1 ms at a time and records when it woke late.
 
-    python -m hil.reliability.hostprobe OUT_JSON [--rt-priority N] [--threshold-ms 5]
+    python -m lab.hostprobe OUT_JSON [--rt-priority N] [--threshold-ms 5]
 
 One process pinned to each CPU. Runs until SIGTERM/SIGINT, then writes every
 wake-up later than the threshold (CLOCK_MONOTONIC start and length, any CPU),
@@ -75,7 +75,7 @@ class Probe:
 
         self.out = out
         rt = ["--rt-priority", str(rt_priority)] if rt_priority and realtime.problem() is None else []
-        self._argv = [sys.executable, "-m", "hil.reliability.hostprobe", str(out),
+        self._argv = [sys.executable, "-m", "lab.hostprobe", str(out),
                       "--threshold-ms", str(threshold_ms), *rt]
         self._proc: subprocess.Popen[bytes] | None = None
         self.report: dict[str, Any] | None = None
@@ -112,7 +112,7 @@ class Probe:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m hil.reliability.hostprobe")
+    p = argparse.ArgumentParser(prog="python -m lab.hostprobe")
     p.add_argument("out")
     p.add_argument("--rt-priority", type=int, default=0)
     p.add_argument("--threshold-ms", type=float, default=5.0)
@@ -139,7 +139,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     steal0 = steal_s()
     cpus = sorted(os.sched_getaffinity(0))
-    children = [subprocess.Popen([sys.executable, "-m", "hil.reliability.hostprobe", f"{out}.cpu{c}",
+    children = [subprocess.Popen([sys.executable, "-m", "lab.hostprobe", f"{out}.cpu{c}",
                                   "--cpu", str(c), "--rt-priority", str(args.rt_priority),
                                   "--threshold-ms", str(args.threshold_ms)]) for c in cpus]
     while not stop[0] and all(c.poll() is None for c in children):

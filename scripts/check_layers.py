@@ -12,12 +12,13 @@ Module-level imports form no cycle. A function-local import carries a
 optional dependency it defers (``HEAVY``), and closes no cycle: a local import kept
 only to dodge one is a finding.
 
-The tree is not there yet (the structure step moves the lab out and splits the
-config), so the findings of today are listed in ``scripts/layers-baseline.txt``:
-``make lint`` fails on any finding that is not in it (a new upward import, a new
-cycle, an unexplained local import) and on any line of it that no longer occurs (the
-baseline only shrinks). Findings name modules, not line numbers, so unrelated edits do
-not disturb them. Only the source is parsed; nothing is imported.
+The product's tests import no lab module either: the lab's own tests are in
+tests/lab/. The tree is not there yet (the structure step splits the config and
+takes out the imports that dodge cycles), so the findings of today are listed in
+``scripts/layers-baseline.txt``: ``make lint`` fails on any finding that is not in
+it (a new upward import, a new cycle, an unexplained local import) and on any line
+of it that no longer occurs (the baseline only shrinks). Findings name modules, not
+line numbers, so unrelated edits do not disturb them. Only the source is parsed; nothing is imported.
 """
 
 from __future__ import annotations
@@ -47,13 +48,7 @@ LAYERS: list[tuple[str, list[str]]] = [
                 "hil.runloop", "hil.plots", "hil.mavlink", "hil.mavlink.*"]),
     ("testing", ["hil.testing", "hil.testing.*"]),  # only tests and the lab import it
     ("commands", ["hil.cli", "hil.commands", "hil.commands.*"]),
-    ("lab", ["lab", "lab.*",
-             # Lab code still inside the product packages, until it moves to lab/.
-             "hil.reliability", "hil.reliability.*", "hil.bench", "hil.bench.*",
-             "hil.mavlink.bench*", "hil.canmaster.bench*", "trajectories.bench*",
-             "trajectories.paper_method", "sim.bench", "sim.measure", "sim.scenarios",
-             "firmware_proto.target.bench", "firmware_proto.target.cspscript",
-             "hil.commands.bench", "hil.commands.soak", "hil.commands.faults"]),
+    ("lab", ["lab", "lab.*"]),
 ]
 APART = [("firmware_proto*", "sim*"), ("firmware_proto*", "hil.canmaster*"),
          ("sim*", "hil.canmaster*"), ("hil.backends.mirror", "sim*"),
@@ -141,8 +136,25 @@ def findings(root: Path) -> set[str]:
     return out
 
 
+def test_findings(root: Path) -> set[str]:
+    """The product's tests (all of tests/ but tests/lab/) import no lab module: the lab's
+    own tests live in tests/lab/."""
+    out: set[str] = set()
+    for f in sorted((root / "tests").rglob("*.py")):
+        rel = f.relative_to(root)
+        if rel.parts[:2] == ("tests", "lab"):
+            continue
+        for node in ast.walk(ast.parse(f.read_text(), str(f))):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module] if isinstance(node, ast.ImportFrom) and node.module
+                     and not node.level else [])
+            if any(n == "lab" or n.startswith("lab.") for n in names):
+                out.add(f"{rel.as_posix()}: a product test imports the lab ({names[0]})")
+    return out
+
+
 def main(argv: list[str]) -> int:
-    found = findings(ROOT)
+    found = findings(ROOT) | test_findings(ROOT)
     if "--write-baseline" in argv:
         BASELINE.write_text("".join(f"{f}\n" for f in sorted(found)))
         print(f"layers: {len(found)} findings written to {BASELINE.relative_to(ROOT)}")

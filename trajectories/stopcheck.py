@@ -21,7 +21,7 @@ it is made cheap without changing a single decision:
 
 So :meth:`StopCheck.can_stop_inside` answers as the plain check (every sample
 through ``evaluate`` and ``leg_speeds``) does, which
-tests/trajectories/test_follower_fast.py holds it to.
+tests/lab/test_follower_fast.py holds it to.
 """
 
 from __future__ import annotations

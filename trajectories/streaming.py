@@ -41,7 +41,7 @@ These checks are most of a tick's work; ``trajectories.stopcheck`` makes them
 cheap (one fused kinematics pass over the stop's samples, no SVD per sample)
 while deciding every one exactly as ``hil.workspace.evaluate`` and
 ``trajectories.legspeed.leg_speeds`` do, so the follower flies as it did with
-them (``trajectories.bench_reference``, tests/trajectories/test_follower_fast.py).
+them (``lab.bench.planner_reference``, tests/lab/test_follower_fast.py).
 """
 
 from __future__ import annotations

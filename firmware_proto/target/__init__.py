@@ -5,7 +5,7 @@
   compiler did not see (library helpers such as the 64-bit division).
 - :mod:`firmware_proto.target.emulator`: builds the image, runs it on QEMU and the same
   replay on the host, and reads the instruction counts the board measured.
-- :mod:`firmware_proto.target.cspscript`: the scripted CSP run of one drive, recorded
+- :mod:`hil.testing.cspscript`: the scripted CSP run of one drive, recorded
   from the CAN master's own bring-up and cycles.
-- :mod:`firmware_proto.target.bench`: the ``firmware`` section of ``stewart-hil bench``.
+- :mod:`lab.bench.firmware`: the ``firmware`` section of ``stewart-hil bench``.
 """

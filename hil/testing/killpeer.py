@@ -1,7 +1,7 @@
 """The "master killed outright" scenario, run inside a private network namespace.
 
-    python -m hil.reliability.killpeer kill OUT_DIR              drives + master, master SIGKILLed
-    python -m hil.reliability.killpeer drives OUT_JSON SECONDS   (internal) drives that report
+    python -m hil.testing.killpeer kill OUT_DIR              drives + master, master SIGKILLed
+    python -m hil.testing.killpeer drives OUT_JSON SECONDS   (internal) drives that report
 
 The fault harness starts this under ``unshare -n`` with loopback multicast up, so
 udp_multicast traffic never leaves the namespace. The drives run in their own
@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from hil.reliability.netns import GROUP
+from hil.testing.netns import GROUP
 
 _SAMPLE_S = 0.01
 _MOTION_ROWS = 60  # > 1 s of motion at 50 Hz (telemetry is flushed in 64 KiB blocks: later)
@@ -79,7 +79,7 @@ def kill(out_dir: str) -> int:
     # motion already under way (the master killed before it enabled), its report as the result.
     for old in (report, telemetry):
         old.unlink(missing_ok=True)
-    peer = subprocess.Popen([sys.executable, "-m", "hil.reliability.killpeer", "drives", str(report), "14"],
+    peer = subprocess.Popen([sys.executable, "-m", "hil.testing.killpeer", "drives", str(report), "14"],
                             env=_env())
     time.sleep(1.0)  # the drives' socket must be open before the master's first NMT
     err = (out / "master.stderr.txt").open("wb")
@@ -114,5 +114,5 @@ if __name__ == "__main__":
         sys.exit(drives(sys.argv[2], float(sys.argv[3])))
     if mode == "kill":
         sys.exit(kill(sys.argv[2]))
-    sys.exit("usage: python -m hil.reliability.killpeer kill OUT_DIR | drives OUT_JSON SECONDS; "
+    sys.exit("usage: python -m hil.testing.killpeer kill OUT_DIR | drives OUT_JSON SECONDS; "
              f"got {mode!r}")

@@ -1,6 +1,6 @@
 """Processes that talk udp_multicast (or UDP) to each other in a private network namespace.
 
-    unshare -n python -m hil.reliability.netns --log-dir DIR \\
+    unshare -n python -m hil.testing.netns --log-dir DIR \\
         [--ready-peer JSON_ARGV]... [--peer JSON_ARGV]... -- MASTER ARGV...
 
 Inside the fresh namespace it brings loopback up with multicast routed to it (so
@@ -44,7 +44,7 @@ def problem() -> str | None:
 def command(master: Sequence[str], log_dir: Path, *, ready_peers: Sequence[Sequence[str]] = (),
             peers: Sequence[Sequence[str]] = ()) -> list[str]:
     """The argv that runs ``master`` with its peers in a namespace of their own."""
-    argv = ["unshare", "-n", sys.executable, "-m", "hil.reliability.netns", "--log-dir", str(log_dir)]
+    argv = ["unshare", "-n", sys.executable, "-m", "hil.testing.netns", "--log-dir", str(log_dir)]
     for p in ready_peers:
         argv += ["--ready-peer", json.dumps(list(p))]
     for p in peers:
@@ -80,7 +80,7 @@ def _wait_ready(proc: subprocess.Popen[bytes], log: Path, argv: list[str]) -> st
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m hil.reliability.netns")
+    p = argparse.ArgumentParser(prog="python -m hil.testing.netns")
     p.add_argument("--log-dir", required=True)
     p.add_argument("--ready-peer", action="append", default=[])
     p.add_argument("--peer", action="append", default=[])

@@ -1,6 +1,6 @@
 """Scripted runs of the sim backend: a tick driver, reference moves, error measures.
 
-Used by ``python -m sim.measure`` and the tests. :func:`drive` runs
+Used by ``python -m lab.measure.twin`` and the tests. :func:`drive` runs
 :class:`SimBackend` tick by tick as the run loop does (write, then read);
 :func:`own_moves` writes the paper's moves out by hand, independent of the
 trajectory library.

@@ -8,14 +8,14 @@ from __future__ import annotations
 
 # section name → module providing run_bench(config, platform) -> dict
 SECTIONS: dict[str, str] = {
-    "model": "hil.bench.model",
-    "planner": "trajectories.bench",
-    "scheduler": "hil.bench.scheduler",
-    "sim": "sim.bench",
-    "can": "hil.canmaster.bench",
-    "gc": "hil.bench.gc",
-    "mavlink": "hil.mavlink.bench",
-    "legs": "hil.mavlink.benchlegs",
-    "attitude": "hil.mavlink.benchattitude",
-    "firmware": "firmware_proto.target.bench",
+    "model": "lab.bench.model",
+    "planner": "lab.bench.planner",
+    "scheduler": "lab.bench.bridge",
+    "sim": "lab.bench.twin",
+    "can": "lab.bench.canmaster",
+    "gc": "lab.bench.gcpause",
+    "mavlink": "lab.bench.mavlink",
+    "legs": "lab.bench.legs",
+    "attitude": "lab.bench.attitude",
+    "firmware": "lab.bench.firmware",
 }

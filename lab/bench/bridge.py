@@ -8,13 +8,13 @@ from typing import Any
 import numpy as np
 
 from hil.backends import create_backend
-from hil.bench.timing import percentiles_us
 from hil.clock import SteppedClock, WallClock
 from hil.config import Config
 from hil.geometry import Platform
 from hil.motion import PlannedMotion, plan_run
 from hil.runloop import Runner
 from hil.scheduler import Scheduler
+from lab.bench.timing import percentiles_us
 from trajectories import library
 
 

@@ -22,8 +22,8 @@ Measures, never asserts.
   heartbeat), not the drives'; with external drives also the drives' process's;
 - each place of the drives once at 480 Hz (the bus's limit at 1 Mbit/s), clean or not, and
   there cProfile of the master (every thread) and of the drives' process
-  (:mod:`hil.canmaster.benchext`);
-- before / after: the baseline (:data:`hil.canmaster.benchext.BASELINE` undone) at this code's
+  (:mod:`lab.bench.canmaster_external`);
+- before / after: the baseline (:data:`lab.bench.canmaster_external.BASELINE` undone) at this code's
   highest clean rate, beside this code's run there;
 - the highest rate at which a 10 s run ends with no stop, in-process, under the first
   wave's rule (``tpdo_miss_cycles = 1``) and the ride-through default;
@@ -167,8 +167,8 @@ def measure(b: CanBackend, rate: float, seconds: float,
 def in_process_run(config: Config, platform: Platform, rate: float,
                    seconds: float = CLEAN_SECONDS, *, baseline: bool = False) -> dict[str, Any]:
     """One run with the six drives in this process, on the virtual bus (``baseline``: as
-    before the changes of :data:`hil.canmaster.benchext.BASELINE`)."""
-    from hil.canmaster import benchext
+    before the changes of :data:`lab.bench.canmaster_external.BASELINE`)."""
+    from lab.bench import canmaster_external as benchext
 
     b = CanBackend(config, platform, BackendOptions({
         "channel": f"bench-{uuid.uuid4().hex[:8]}", "clock": "wall", "rate_hz": rate,
@@ -272,7 +272,7 @@ def before_after(after: dict[str, Any] | None, run_before: Callable[[float], dic
 
 
 def run_bench(config: Config, platform: Platform) -> dict[str, Any]:
-    from hil.canmaster import benchext
+    from lab.bench import canmaster_external as benchext
 
     out: dict[str, Any] = {"clean_run_seconds": CLEAN_SECONDS}
     table = {f"{br // 1000}k": {f"{r:g}Hz": round(100 * busload.budget(r, br).load, 1) for r in _TABLE_RATES}

@@ -1,12 +1,13 @@
 """The CAN bench with the drives in a process of their own: ``stewart-hil servos`` (its
 command code, :func:`hil.commands.servos.serve`, with the bench's configuration) over
-udp_multicast in a private network namespace (:mod:`hil.reliability.netns`), and the
+udp_multicast in a private network namespace (:mod:`hil.testing.netns`), and the
 master in a child of the bench beside it, as the soak's wall-clock parts and the
 transport tests run them. On request, cProfile of both.
 
-    python -m hil.canmaster.benchext master --config PICKLE --rate HZ --seconds S \\
+    python -m lab.bench.canmaster_external master --config PICKLE --rate HZ --seconds S \\
         --peers DIR --out JSON [--profile JSON] [--baseline]
-    python -m hil.canmaster.benchext drives --config PICKLE [--profile JSON] [--baseline] -- SERVOS ARGS...
+    python -m lab.bench.canmaster_external drives --config PICKLE [--profile JSON] \\
+        [--baseline] -- SERVOS ARGS...
 
 The profiles cover the measured ticks for the master (its cycle thread, which receives
 too during the run), and the drives' thread from its start (bring-up's few hundred
@@ -34,7 +35,7 @@ from typing import Any
 import can
 
 from hil.config import Config
-from hil.reliability import netns
+from hil.testing import netns
 
 _TOP = 12  # functions per thread in a profile's summary
 # What --baseline undoes, for a before/after in the same bench run.
@@ -103,7 +104,7 @@ def external_run(config: Config, rate: float, seconds: float | None = None, *,
     ``baseline``: as before the changes of :data:`BASELINE`, for a comparison in the same
     run. ``drives_nice``: the drives' process's nice value (the bench leaves both at 0; a
     test beside busy loops raises the drives, as real drives are never held by the PC)."""
-    from hil.canmaster.bench import CLEAN_SECONDS
+    from lab.bench.canmaster import CLEAN_SECONDS
 
     seconds = CLEAN_SECONDS if seconds is None else seconds
     with tempfile.TemporaryDirectory(prefix="can-bench-") as tmp:
@@ -112,7 +113,7 @@ def external_run(config: Config, rate: float, seconds: float | None = None, *,
         cfg.write_bytes(pickle.dumps(config))
         out, report = d / "master.json", d / "drives.json"
         master_prof, drives_prof = d / "master-profile.json", d / "drives-profile.json"
-        py = [sys.executable, "-m", "hil.canmaster.benchext"]
+        py = [sys.executable, "-m", "lab.bench.canmaster_external"]
         old = ["--baseline"] if baseline else []
         drives = [*(["nice", "-n", str(drives_nice)] if drives_nice else []),
                   *py, "drives", "--config", str(cfg), *old,
@@ -215,9 +216,9 @@ def _peer_pid(peers: Path) -> int | None:
 def master_main(args: argparse.Namespace) -> int:
     from hil.backends.base import BackendOptions
     from hil.canmaster.backend import CanBackend
-    from hil.canmaster.bench import measure
     from hil.errors import StewartError
     from hil.geometry import Platform
+    from lab.bench.canmaster import measure
 
     config: Config = pickle.loads(Path(args.config).read_bytes())
     platform = Platform.from_config(config)
@@ -281,7 +282,7 @@ def main(argv: list[str] | None = None) -> int:
     if "--" in argv:
         i = argv.index("--")
         argv, rest = argv[:i], argv[i + 1:]
-    p = argparse.ArgumentParser(prog="python -m hil.canmaster.benchext")
+    p = argparse.ArgumentParser(prog="python -m lab.bench.canmaster_external")
     sub = p.add_subparsers(dest="role", required=True)
     m = sub.add_parser("master")
     m.add_argument("--config", required=True)

@@ -9,9 +9,9 @@ import platform as host
 import time
 from typing import Any
 
-from hil.bench import SECTIONS
 from hil.commands.common import config_and_platform, output_file
 from hil.errors import EXIT_OK, InputError
+from lab.bench import SECTIONS
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

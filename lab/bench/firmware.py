@@ -17,9 +17,10 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from firmware_proto.target import cspscript, emulator, stack
+from firmware_proto.target import emulator, stack
 from hil.config import Config
 from hil.geometry import Platform
+from hil.testing import cspscript
 
 
 def _kinds(c: emulator.Costs) -> dict[str, Any]:

@@ -2,7 +2,7 @@
 the input rate the bridge keeps up with. Measures, never asserts.
 
 The bridge side is the tick ``stewart-hil follow`` runs, with its own classes
-and recorders (:mod:`hil.mavlink.benchsession`): feed → cue → follower → the run
+and recorders (:mod:`lab.bench.mavlink_session`): feed → cue → follower → the run
 loop's IK and workspace guard → a backend write, on real UDP over 127.0.0.1.
 
 - processing: on a stepped clock, a sample is sent from this process right
@@ -17,12 +17,12 @@ loop's IK and workspace guard → a backend write, on real UDP over 127.0.0.1.
 - input rates: the same session then sends at rising steady rates; a tick
   has a backlog when the sample it used is older than the newest one sent
   before its poll began, and is stale when that sample is older than a send
-  period + its processing (the rules: :mod:`hil.mavlink.benchstats`). A rate
+  period + its processing (the rules: :mod:`lab.bench.mavlink_stats`). A rate
   is clean with neither, no overrun and the bridge still running at its
   end; a failing rate is tried once more (a shared host stalls). When the
   run loop stops on a stall (its ``max_stall_s``), the rates it did not
   reach go on in a new session;
-- tick rates (:mod:`hil.mavlink.benchfollow`): the end-to-end latency at 50, 100
+- tick rates (:mod:`lab.bench.mavlink_rates`): the end-to-end latency at 50, 100
   and 200 Hz, and a minute of following at 200 Hz on ``mirror`` and on ``can``.
 """
 
@@ -38,8 +38,9 @@ from hil.clock import SteppedClock
 from hil.config import Config
 from hil.errors import InputError
 from hil.geometry import Platform
-from hil.mavlink.benchfollow import FOLLOW_S, TICK_RATES_HZ, follow_rates, latency_row
-from hil.mavlink.benchsession import (
+from hil.mavlink.sender import MotionSender
+from lab.bench.mavlink_rates import FOLLOW_S, TICK_RATES_HZ, follow_rates, latency_row
+from lab.bench.mavlink_session import (
     BACKENDS,
     TICK_HZ,
     TaggedFeed,
@@ -50,9 +51,8 @@ from hil.mavlink.benchsession import (
     session,
     written_ticks,
 )
-from hil.mavlink.benchstats import end_to_end, follower_per_tick, input_rate, stats, verdict
-from hil.mavlink.benchvehicle import Segment, pack_sample
-from hil.mavlink.sender import MotionSender
+from lab.bench.mavlink_stats import end_to_end, follower_per_tick, input_rate, stats, verdict
+from lab.bench.mavlink_vehicle import Segment, pack_sample
 
 RATES_PER_S = (50.0, 200.0, 1000.0, 2000.0, 5000.0, 10000.0, 20000.0)
 FLOOD_PER_S = 2000.0
@@ -209,7 +209,7 @@ def run_bench(config: Config, platform: Platform, *, processing_ticks: int = 150
               follow_backends: tuple[str, ...] = BACKENDS) -> dict[str, Any]:
     out: dict[str, Any] = {
         "tick_hz": TICK_HZ,
-        "vehicle": "second process (python -m hil.mavlink.benchvehicle); one datagram per sample "
+        "vehicle": "second process (python -m lab.bench.mavlink_vehicle); one datagram per sample "
                    "(HIGHRES_IMU + ATTITUDE), packed ahead; 127.0.0.1 UDP",
         "poll_budget_ms": config.mavlink.poll_budget_s * 1000.0,
     }

@@ -1,13 +1,13 @@
 """The ``mavlink`` bench at other tick rates: sample-to-setpoint latency at 50, 100 and
 200 Hz, and ``follow --rate 200`` for a minute on ``mirror`` and on ``can``.
 
-Each is a wall-clock session of :mod:`hil.mavlink.benchsession` (the vehicle in its
+Each is a wall-clock session of :mod:`lab.bench.mavlink_session` (the vehicle in its
 own process) in which the vehicle sends 50 samples/s at random gaps of 1–1.5
-periods (:mod:`hil.mavlink.benchvehicle`), as a vehicle streaming ATTITUDE at
+periods (:mod:`lab.bench.mavlink_vehicle`), as a vehicle streaming ATTITUDE at
 50 Hz does: every sample waits for the bridge's next tick, whatever its rate. A
 latency is a sample's send to the first setpoint computed from it
-(:func:`hil.mavlink.benchstats.end_to_end`); a tick's timing is
-:func:`hil.mavlink.benchstats.tick_timing`, over the measured segment only (after
+(:func:`lab.bench.mavlink_stats.end_to_end`); a tick's timing is
+:func:`lab.bench.mavlink_stats.tick_timing`, over the measured segment only (after
 the cue's fade-in). Measures, never asserts.
 """
 
@@ -18,9 +18,9 @@ from typing import Any
 from hil.config import Config
 from hil.errors import InputError, StewartError
 from hil.geometry import Platform
-from hil.mavlink.benchsession import BACKENDS, TICK_HZ, session
-from hil.mavlink.benchstats import end_to_end, tick_timing
-from hil.mavlink.benchvehicle import Segment
+from lab.bench.mavlink_session import BACKENDS, TICK_HZ, session
+from lab.bench.mavlink_stats import end_to_end, tick_timing
+from lab.bench.mavlink_vehicle import Segment
 
 TICK_RATES_HZ = (50.0, 100.0, 200.0)
 FOLLOW_HZ = 200.0

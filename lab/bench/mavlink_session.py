@@ -6,11 +6,11 @@ The bridge side is the tick ``stewart-hil follow`` runs, with its own classes:
 (``mirror``, or ``can`` with six in-process virtual drives), on real UDP over
 127.0.0.1. Thin recorders watch it: the feed's poll (when, and which sample it
 returned, read back from the tag in the sample; see
-:mod:`hil.mavlink.benchvehicle`), the follower's update (when and how long, so
+:mod:`lab.bench.mavlink_vehicle`), the follower's update (when and how long, so
 its share of a tick is known), the backend's write (when the setpoint is ready
 for the backend) and the clock (each tick's deadline, wake-up and end of work).
 Times are ``time.perf_counter`` (CLOCK_MONOTONIC on Linux, shared by both
-processes). The figures are :mod:`hil.mavlink.benchstats`'s.
+processes). The figures are :mod:`lab.bench.mavlink_stats`'s.
 """
 
 from __future__ import annotations
@@ -33,12 +33,12 @@ from hil.config import Config
 from hil.errors import InputError, StewartError
 from hil.geometry import Platform
 from hil.kinematics import ik_one
-from hil.mavlink.benchvehicle import Segment, yaw_tag
 from hil.mavlink.cue import MotionCue
 from hil.mavlink.feed import MavlinkFeed
 from hil.mavlink.frames import VehicleSample
 from hil.mavlink.live import LiveMotion
 from hil.runloop import Runner
+from lab.bench.mavlink_vehicle import Segment, yaw_tag
 
 TICK_HZ = 50.0
 BACKENDS = ("mirror", "can")
@@ -198,7 +198,7 @@ def session(config: Config, platform: Platform, segments: list[Segment], seed: i
     feed, port = open_feed(config)
     job = {"port": port, "seed": seed,
            "segments": [[s.label, s.rate_per_s, s.duration_s, s.random_phase] for s in segments]}
-    proc = subprocess.Popen([sys.executable, "-m", "hil.mavlink.benchvehicle"],
+    proc = subprocess.Popen([sys.executable, "-m", "lab.bench.mavlink_vehicle"],
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     follower: list[tuple[float, float]] = []
     started = False  # the run loop's first tick came, and with it the vehicle's go

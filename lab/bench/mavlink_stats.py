@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from hil.mavlink.benchvehicle import Segment
+from lab.bench.mavlink_vehicle import Segment
 
 # The vehicle's own wake-up jitter, allowed on top of one send period.
 AGE_SLACK_S = 0.001

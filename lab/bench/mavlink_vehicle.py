@@ -10,7 +10,7 @@ the attitude but not the vehicle's timestamp. The washout does not use yaw
 Samples are packed before the timed window starts, so the send time of a
 sample is one ``send`` syscall, not pymavlink's encoder: the bench measures the
 bridge, not the vehicle. :func:`main` is the second process
-(``python -m hil.mavlink.benchvehicle``): it reads the schedule, reports
+(``python -m lab.bench.mavlink_vehicle``): it reads the schedule, reports
 ``ready``, waits for ``go`` and a start time, sends, and prints the send
 times of every sample.
 """
@@ -148,7 +148,7 @@ def send_paced(sock: socket.socket, sender: MotionSender, data: Sequence[bytes],
 def main() -> int:
     """The vehicle process: a JSON schedule on stdin, ``ready``, ``go T0``, sends, a JSON log.
 
-    Its own process (``python -m hil.mavlink.benchvehicle``), so its sending
+    Its own process (``python -m lab.bench.mavlink_vehicle``), so its sending
     takes nothing from the bridge's interpreter.
     """
     try:

@@ -7,10 +7,10 @@ from typing import Any
 
 import numpy as np
 
-from hil.bench.timing import per_call_us
 from hil.config import Config
 from hil.geometry import Platform
 from hil.kinematics import forward_kinematics_result, ik_one, inverse_kinematics, leg_vectors
+from lab.bench.timing import per_call_us
 
 
 def _random_poses(n: int, seed: int = 1) -> np.ndarray:

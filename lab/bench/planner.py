@@ -7,7 +7,7 @@
   peak output jerk against the target's (the worst coordinate's ratio) and the
   tracking error; beside it, on the same ticks and alternating which goes
   first, the follower as it was before its stop check was made cheap
-  (``trajectories.bench_reference``), so the speed-up is measured in one run,
+  (``lab.bench.planner_reference``), so the speed-up is measured in one run,
   with the largest difference between the two followers' states and whether
   their counters agree,
 * the paper's method (leg lengths stepped linearly at 50 Hz) against this
@@ -25,9 +25,9 @@ import numpy as np
 
 from hil.geometry import Platform
 from hil.kinematics import inverse_kinematics
-from trajectories.bench_reference import ReferenceFollower
+from lab.bench.paper_method import leg_rates, linear_leg_steps
+from lab.bench.planner_reference import ReferenceFollower
 from trajectories.library import build, shipped_sequence
-from trajectories.paper_method import leg_rates, linear_leg_steps
 from trajectories.planner import plan_move
 from trajectories.streaming import Follower
 

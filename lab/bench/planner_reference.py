@@ -4,7 +4,7 @@ A frozen copy of ``trajectories.streaming`` (``clamp_to_workspace`` and
 ``Follower``) and of ``trajectories.legspeed.aim`` as they stood, evaluating
 every pose with ``hil.workspace.evaluate`` and every leg speed with
 ``pose_jacobian``. ``stewart-hil bench --only planner`` runs it beside the
-product follower on the same ticks, and tests/trajectories/test_follower_fast.py
+product follower on the same ticks, and tests/lab/test_follower_fast.py
 holds the product follower's outputs to it. Lab code: product code never
 imports it, and it is not changed except to follow an API it calls.
 """

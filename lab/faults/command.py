@@ -7,8 +7,8 @@ import json
 
 from hil.commands.common import config_and_platform, output_dir
 from hil.errors import EXIT_FAULT, EXIT_OK, InputError
-from hil.reliability.faultbase import Result
-from hil.reliability.faults import (
+from lab.faults.base import Result
+from lab.faults.harness import (
     SCENARIOS,
     all_ok,
     fmt_limits,

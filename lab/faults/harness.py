@@ -36,8 +36,8 @@ from pathlib import Path
 
 from hil.config import Config
 from hil.geometry import Platform
-from hil.reliability.faultbase import Result
-from hil.reliability.faults_lockstep import (
+from lab.faults.base import Result
+from lab.faults.lockstep import (
     sc_bus_error,
     sc_bus_error_recv,
     sc_drive_reboot,
@@ -48,7 +48,7 @@ from hil.reliability.faults_lockstep import (
     sc_tpdo_delayed,
     sc_tpdo_dropped,
 )
-from hil.reliability.faults_wall import (
+from lab.faults.wall import (
     sc_cpu_hog,
     sc_feed_flood,
     sc_feed_garbage,
@@ -108,7 +108,7 @@ def stopped_by_host(res: Result, host_worst_ms: float | None) -> bool:
 
 
 def run_scenario(name: str, config: Config, platform: Platform, out: Path) -> Result:
-    from hil.reliability.hostprobe import Probe
+    from lab.hostprobe import Probe
 
     fn, lockstep = SCENARIOS[name]
     t0 = time.monotonic()

@@ -1,7 +1,7 @@
 """Fault scenarios in lockstep: the CAN faults and the injected stall, in this process.
 
 Six in-process drives on a virtual bus, ``SteppedClock``: the same fault lands on the
-same SYNC every run (see :mod:`hil.reliability.faults` for the harness).
+same SYNC every run (see :mod:`lab.faults.harness` for the harness).
 """
 
 from __future__ import annotations
@@ -18,17 +18,17 @@ import can
 from hil.config import Config
 from hil.errors import EXIT_FAULT, EXIT_OK
 from hil.geometry import Platform
-from hil.reliability.faultbase import (
+from hil.testing.injectors import DriveBusTap, FailingBus, NullBus, first
+from hil.testing.runs import host_held_ms
+from lab.faults.base import (
     INJECT_AT_S,
     Result,
     Row,
     at_home,
-    host_held_ms,
     limits_ok,
     read_telemetry,
     record_limits,
 )
-from hil.reliability.injectors import DriveBusTap, FailingBus, NullBus, first
 
 
 @dataclass
@@ -196,7 +196,11 @@ def sc_tpdo_delayed(config: Config, platform: Platform, out: Path) -> Result:
     cfg = config.replace("can", tpdo_timeout_periods=0.5)
     period = 1.0 / cfg.scheduler.rate_hz
     deadline = cfg.can.tpdo_timeout_periods * period
-    delay = 0.75 * period
+    # Past the master's wait (half a period) by a fifth of a period, and that much
+    # again plus more short of the next SYNC: a timer on a busy host fires late, never
+    # early, and at 0.75 of a period (5 ms of slack) a host running four busy processes
+    # on two CPUs pushed nine of them past the SYNC and tripped the leaky counter.
+    delay = 0.6 * period
     res = Result("tpdo-delayed", f"node 2's TPDO1 {delay * 1000:.0f} ms after each SYNC from t = 3 s "
                  f"(the master waits {deadline * 1000:.0f} ms; the next SYNC is at "
                  f"{period * 1000:.0f} ms; wall clock)",

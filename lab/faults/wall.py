@@ -19,8 +19,8 @@ from typing import Any
 from hil.config import Config
 from hil.errors import EXIT_BACKEND, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK
 from hil.geometry import Platform
-from hil.reliability import netns
-from hil.reliability.faultbase import (
+from hil.testing import netns
+from lab.faults.base import (
     CLI,
     Result,
     Row,
@@ -317,7 +317,7 @@ def sc_master_killed(config: Config, platform: Platform, out: Path) -> Result:
         res.observed = "skipped"
         return res
     out.mkdir(parents=True, exist_ok=True)
-    cmd = (f"{netns.SETUP} && exec {sys.executable} -m hil.reliability.killpeer kill {out}")
+    cmd = (f"{netns.SETUP} && exec {sys.executable} -m hil.testing.killpeer kill {out}")
     r = subprocess.run(["unshare", "-n", "sh", "-c", cmd], capture_output=True, text=True, env=child_env(),
                        timeout=180)
     (out / "killpeer.stderr.txt").write_text(r.stderr)

@@ -1,4 +1,4 @@
-"""Measure the twin's figures for docs/twin.md: ``python -m sim.measure``.
+"""Measure the twin's figures for docs/twin.md: ``python -m lab.measure.twin``.
 
 For each of the library's test1-fit, test2 and spiral (preceded by a rise from
 home to neutral), run through :class:`SimBackend` tick by tick and print:
@@ -27,8 +27,8 @@ from hil.config import Config, load_config
 from hil.geometry import Platform
 from hil.kinematics import forward_kinematics, ik_one
 from hil.statics import inverse_dynamics, static_leg_forces
+from hil.testing.twinruns import drive, rise_then, rotation_error_deg, smoothstep, translation_error_m
 from sim.backend import SimBackend
-from sim.scenarios import drive, rise_then, rotation_error_deg, smoothstep, translation_error_m
 from sim.urdf import effective_mass_model
 
 Array = npt.NDArray[np.float64]
@@ -154,7 +154,7 @@ def measure_overload(config: Config, platform: Platform, payload_kg: float) -> d
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m sim.measure", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m lab.measure.twin", description=__doc__.splitlines()[0])
     ap.add_argument("--physics-hz", type=float, default=None)
     ap.add_argument("--interpolation", choices=["bspline", "linear", "hold"], default=None)
     ap.add_argument("--cylinder-kg", type=float, default=1.0)

@@ -10,10 +10,10 @@ from typing import Any
 from hil import realtime
 from hil.commands.common import config_and_platform, output_dir
 from hil.errors import EXIT_FAULT, EXIT_OK, InputError
-from hil.reliability import soakreport
-from hil.reliability.soak import part_timeout_s, plan_parts, run_part, soak_ok
-from hil.reliability.wallsoak import run_wall_part
 from hil.scheduler import check_rate
+from lab.soak import report as soakreport
+from lab.soak.run import part_timeout_s, plan_parts, run_part, soak_ok
+from lab.soak.wall import run_wall_part
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -55,7 +55,7 @@ def _rss(p: dict[str, Any]) -> str:
 
 
 def _result(p: dict[str, Any]) -> str:
-    from hil.reliability.soak import soak_ok
+    from lab.soak.run import soak_ok
 
     ok = soak_ok([p])
     notes = []

@@ -3,7 +3,7 @@
 Each part runs the real command line in its own process (as a user would),
 while this process samples the child's memory. Afterwards the CAN log is read
 back and every setpoint in the telemetry is found on the wire, once, in its
-own SYNC cycle (:mod:`hil.reliability.wire`).
+own SYNC cycle (:mod:`lab.soak.wire`).
 
 Parts (durations and rates are parameters; the defaults are the issue's):
 
@@ -17,7 +17,7 @@ Parts (durations and rates are parameters; the defaults are the issue's):
   the spiral, half a MAVLink feed with turbulence from the bundled sender, both on
   the drives with the twin. The drives and the twin run in a process of their own
   (``stewart-hil servos --twin``), as real drives would, over udp_multicast in a
-  private network namespace (:mod:`hil.reliability.netns`); where no namespace can
+  private network namespace (:mod:`hil.testing.netns`); where no namespace can
   be made, in the master's process (and the result says so).
 """
 
@@ -38,10 +38,10 @@ from typing import Any
 from hil import realtime
 from hil.config import Config
 from hil.geometry import Platform
-from hil.reliability import netns
-from hil.reliability.faultbase import CLI, free_udp_port
-from hil.reliability.hostprobe import Probe
-from hil.reliability.wire import WireCheck, compare
+from hil.testing import netns
+from lab.faults.base import CLI, free_udp_port
+from lab.hostprobe import Probe
+from lab.soak.wire import WireCheck, compare
 
 # A master that stops on a fault is gone within a few seconds (quick stop, disable, files).
 FINAL_WINDOW_S = 10.0

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from hil.reliability.soak import Part, run_part
+from lab.soak.run import Part, run_part
 
 # A stall at least this long in the master's last seconds explains a missed TPDO deadline.
 HOST_STALL_MS = 10.0

@@ -1,5 +1,5 @@
 """Shared pieces of the CAN master's tests: unique virtual channels, a backend on them,
-and a reader of CAN logs (frames are lost on purpose with hil.reliability.injectors)."""
+and a reader of CAN logs (frames are lost on purpose with hil.testing.injectors)."""
 
 from __future__ import annotations
 

@@ -17,7 +17,7 @@ from hil.canmaster.backend import CanBackend
 from hil.cli import main
 from hil.config import Config
 from hil.errors import EXIT_USAGE, BackendError, InputError
-from hil.reliability.injectors import DriveBusTap
+from hil.testing.injectors import DriveBusTap
 
 START = (0.030, 0.031, 0.032, 0.033, 0.034, 0.035)
 

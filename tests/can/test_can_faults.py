@@ -19,8 +19,8 @@ from hil.config import Config
 from hil.errors import EXIT_FAULT, DriveFault
 from hil.geometry import Platform
 from hil.motion import PlannedMotion, plan_run
-from hil.reliability.injectors import DriveBusTap, first
 from hil.runloop import Runner
+from hil.testing.injectors import DriveBusTap, first
 from tests.can.conftest import hold, ramp
 from trajectories import library
 

@@ -15,7 +15,7 @@ from typing import Any
 import pytest
 
 from hil.errors import EXIT_OK
-from hil.reliability import netns
+from hil.testing import netns
 from tests.can.test_can_foreign import drive_table
 
 ROOT = Path(__file__).resolve().parents[2]

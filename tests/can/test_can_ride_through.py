@@ -22,7 +22,7 @@ from typing import Any
 import pytest
 
 from hil.errors import EXIT_FAULT, EXIT_OK
-from hil.reliability import netns
+from hil.testing import netns
 
 ROOT = Path(__file__).resolve().parents[2]
 # 6 s of motion: four stalls at 1.5 s intervals land in it.

@@ -19,8 +19,7 @@ import pytest
 from hil.cli import main
 from hil.config import Config
 from hil.errors import EXIT_BACKEND, EXIT_OK, EXIT_USAGE
-from hil.geometry import Platform
-from hil.reliability.faultbase import host_held_ms
+from hil.testing.runs import host_held_ms
 from tests.can.conftest import count_cycles, read_log
 
 # The keys every backend's summary.json carries (the mirror's run test checks the same).
@@ -208,18 +207,3 @@ def test_twin_window_needs_a_display(tmp_path: Path, channel: str, monkeypatch: 
     # Without the twin there is no window to open: refused as bad input.
     assert main([*args, "--backend", "can", "--channel", channel]) == EXIT_USAGE
     assert "--twin" in capsys.readouterr().err
-
-
-def test_bench_no_stop_rates_runs_both_policies(config: Config, platform: Platform) -> None:
-    from hil.canmaster import bench
-
-    out = bench.no_stop_rates(config, platform, seconds=0.2)
-    for name in ("first_wave_stop_at_first_miss", "ride_through_default"):
-        runs = out[name]["runs"]
-        assert runs and runs[0]["rate_hz"] == 100.0
-        # The climb stops at the first rate that stopped; the answer is the rate below it.
-        stopped = [r for r in runs if r["fault"] is not None]
-        assert len(stopped) <= 1 and (not stopped or stopped[0] is runs[-1])
-        best = out[name]["highest_rate_hz"]
-        assert best == (runs[-2]["rate_hz"] if stopped and len(runs) > 1 else
-                        None if stopped else runs[-1]["rate_hz"])

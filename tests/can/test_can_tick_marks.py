@@ -1,6 +1,6 @@
 """The cycle's tick marks, which the bench splits the master's tick by: in order, every
 tick, the decode time counted where TPDOs came, and the answers' stamps after the SYNC
-they answer; the bench's own arithmetic over them; and what was taken out of the tick:
+they answer; and what was taken out of the tick:
 the receiver held off over the burst, the statusword decoded by a table."""
 
 from __future__ import annotations
@@ -10,7 +10,6 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-from hil.canmaster import bench
 from hil.canmaster import objects as od
 from hil.canmaster.backend import CanBackend
 from hil.canmaster.cycle import TickMarks
@@ -54,41 +53,6 @@ def test_marks_on_the_wall_clock(backend_factory: Callable[..., CanBackend]) -> 
         # A busy host may leave an answer for the next tick; none stamped before its SYNC.
         assert len(stamps) <= 6 and all(s >= sync_wall for s in stamps)
         assert not stamps or m.decode_ns > 0
-
-
-def test_percentiles_are_nearest_rank() -> None:
-    values = [float(v) for v in range(100, 0, -1)]
-    assert bench.percentile(values, 50) == 50.0
-    assert bench.percentile(values, 99) == 99.0
-    assert bench.percentile(values, 100) == 100.0
-    assert bench.percentile([7.0], 1) == 7.0
-    assert bench.percentile([], 50) is None
-    qs = [bench.percentile(values, q) for q in range(1, 101)]
-    assert qs == sorted(qs)  # never falls as q rises
-
-
-def _scripted(results: dict[float, list[bool]]) -> tuple[Callable[[float], dict[str, Any]], list[float]]:
-    calls: list[float] = []
-
-    def run(rate: float) -> dict[str, Any]:
-        calls.append(rate)
-        clean = results[rate].pop(0)
-        return {"rate_hz": rate, "clean": clean, "overruns": 0 if clean else 1, "fault": None}
-    return run, calls
-
-
-def test_the_ladder_stops_at_the_first_rate_that_fails_twice() -> None:
-    run, calls = _scripted({100.0: [True], 200.0: [False, True], 300.0: [False, False], 400.0: [True]})
-    out = bench.ladder(run, (100.0, 200.0, 300.0, 400.0))
-    assert out["highest_clean_rate_hz"] == 200.0  # a second clean try counts
-    assert calls == [100.0, 200.0, 200.0, 300.0, 300.0]  # a clean first try is not repeated
-    assert [r["rate_hz"] for r in out["runs"]] == [100.0, 200.0, 300.0]
-    assert out["runs"][1]["first_try"]["overruns"] == 1  # the failed first try is kept
-
-
-def test_no_clean_rate_at_all() -> None:
-    run, _ = _scripted({100.0: [False, False]})
-    assert bench.ladder(run, (100.0, 200.0))["highest_clean_rate_hz"] is None
 
 
 def test_the_burst_goes_out_with_the_receiver_held_off(

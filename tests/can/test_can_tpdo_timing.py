@@ -19,7 +19,7 @@ from hil.canmaster import objects as od
 from hil.canmaster.backend import CanBackend
 from hil.config import Config
 from hil.errors import DriveFault
-from hil.reliability.injectors import DriveBusTap, first
+from hil.testing.injectors import DriveBusTap, first
 from tests.can.conftest import hold
 
 START = (0.05,) * 6

@@ -14,7 +14,7 @@ import pytest
 
 from hil.cli import main
 from hil.errors import EXIT_OK
-from hil.reliability import netns
+from hil.testing import netns
 from tests.can.conftest import count_cycles, read_log
 
 HERE = Path(__file__).resolve().parent

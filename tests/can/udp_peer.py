@@ -1,7 +1,7 @@
 """Run inside a network namespace made by tests/can/test_can_transports.py (udp_multicast).
 
     python tests/can/udp_peer.py run OUT_DIR SEQUENCE     drives and master, two processes
-    python tests/can/udp_peer.py kill OUT_DIR             the master killed mid-run (hil.reliability.killpeer)
+    python tests/can/udp_peer.py kill OUT_DIR             the master killed mid-run (hil.testing.killpeer)
 
 Everything here talks over IPv4 multicast on the namespace's own loopback.
 """
@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from hil.reliability.netns import GROUP
+from hil.testing.netns import GROUP
 
 ROOT = Path(__file__).resolve().parents[2]
 PY = sys.executable
@@ -58,7 +58,7 @@ if __name__ == "__main__":
     if mode == "run":
         sys.exit(run(sys.argv[2], sys.argv[3]))
     if mode == "kill":  # the fault harness's own scenario, drives in their own process
-        from hil.reliability.killpeer import kill
+        from hil.testing.killpeer import kill
 
         sys.exit(kill(sys.argv[2]))
     sys.exit(f"unknown mode {mode}")

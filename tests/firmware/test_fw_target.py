@@ -17,11 +17,12 @@ from pathlib import Path
 import pytest
 
 from firmware_proto import vectors
-from firmware_proto.target import cspscript, emulator, stack
+from firmware_proto.target import emulator, stack
 from hil.canmaster import objects as od
 from hil.canmaster.bringup import leg_plan
 from hil.canmaster.plan import Identity, Kind, configuration_steps
 from hil.config import load_config
+from hil.testing import cspscript
 
 STACK_BUDGET_BYTES = 512  # the core's worst case, HAL included: a quarter of a 2 KB main stack
 TICK_BUDGET_SHARE = 0.10  # the worst 1 ms tick at 168 MHz, one instruction per cycle

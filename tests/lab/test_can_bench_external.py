@@ -8,8 +8,9 @@ import os
 
 import pytest
 
-from hil.canmaster import bench, benchext
 from hil.config import Config
+from lab.bench import canmaster as bench
+from lab.bench import canmaster_external as benchext
 
 
 def _netns_or_skip() -> None:

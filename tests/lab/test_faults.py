@@ -12,8 +12,8 @@ from hil.cli import main
 from hil.config import Config
 from hil.errors import EXIT_OK
 from hil.geometry import Platform
-from hil.reliability.faultbase import Row, max_outside_m
-from hil.reliability.faults import SCENARIOS, run_scenario
+from lab.faults.base import Row, max_outside_m
+from lab.faults.harness import SCENARIOS, run_scenario
 
 FAST = ["drive-silent", "tpdo-dropped", "tpdo-delayed", "emcy", "following-error", "drive-reboot",
         "stall-200ms", "bus-error-recv"]
@@ -74,7 +74,7 @@ def test_every_scenario_is_registered() -> None:
 
 def test_only_a_host_held_stop_before_the_injection_reruns_a_wall_scenario(
         config: Config, platform: Platform, tmp_path: Path) -> None:
-    from hil.reliability.faults_lockstep import Lockstep, held_before_injection
+    from lab.faults.lockstep import Lockstep, held_before_injection
 
     tpdo = "node 1: fault 0x8250 (TPDO1 for SYNC 63 not within 19.0 ms (node(s) 1, 2, 3, 4, 5, 6 silent))"
 

@@ -12,8 +12,8 @@ import pytest
 
 from hil.config import Config
 from hil.geometry import Platform
-from hil.reliability import faults
-from hil.reliability.faultbase import Result
+from lab.faults import harness as faults
+from lab.faults.base import Result
 
 TPDO = "node 2: fault 0x8250 (TPDO1 for SYNC 102 not within 19.0 ms (node(s) 2, 3, 4, 5, 6 silent))"
 
@@ -43,7 +43,7 @@ def _hold_the_probe(out: Path, seconds: float) -> None:
             cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
         except OSError:
             continue
-        if b"hil.reliability.hostprobe" in cmd and any(str(out).encode() in c for c in cmd):
+        if b"lab.hostprobe" in cmd and any(str(out).encode() in c for c in cmd):
             mine.append(int(pid))
     assert mine
     for pid in mine:

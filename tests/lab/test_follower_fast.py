@@ -1,6 +1,6 @@
 """The follower with the cheap stop check flies exactly as the one before it.
 
-``trajectories.bench_reference.ReferenceFollower`` is the follower as it was
+``lab.bench.planner_reference.ReferenceFollower`` is the follower as it was
 (every stop sample through ``evaluate`` and ``leg_speeds``); on the planner
 bench's circle, the legs bench's flights and targets past the workspace the
 product follower's states equal its to 1e-9 and its counters are the same.
@@ -17,13 +17,13 @@ from hypothesis import strategies as st
 
 from hil.config import Config
 from hil.geometry import Platform
-from hil.mavlink.benchlegs import RATE_HZ, UNBOUNDED_LEG_M_S, cue_of
 from hil.mavlink.flights import Flight
 from hil.mavlink.profiles import PROFILES
 from hil.workspace import evaluate
-from trajectories import bench_reference
-from trajectories.bench import FOLLOW_BLOCK_TICKS, _circle, _follow
-from trajectories.bench_reference import ReferenceFollower
+from lab.bench import planner_reference as bench_reference
+from lab.bench.legs import RATE_HZ, UNBOUNDED_LEG_M_S, cue_of
+from lab.bench.planner import FOLLOW_BLOCK_TICKS, _circle, _follow
+from lab.bench.planner_reference import ReferenceFollower
 from trajectories.legspeed import aim, leg_speeds
 from trajectories.stopcheck import BRAKE_MAX_POINTS, BRAKE_POINTS_PER_TICK, stop_times
 from trajectories.streaming import GOVERN_FRACTION, Follower, clamp_to_workspace

@@ -17,9 +17,11 @@ from pymavlink.dialects.v20 import all as mavlink2
 from hil.config import Config
 from hil.errors import InputError
 from hil.geometry import Platform
-from hil.mavlink import bench
-from hil.mavlink.benchstats import input_rate
-from hil.mavlink.benchvehicle import (
+from hil.mavlink.frames import decode
+from hil.mavlink.sender import MotionSender
+from lab.bench import mavlink as bench
+from lab.bench.mavlink_stats import input_rate
+from lab.bench.mavlink_vehicle import (
     MAX_TAGS,
     RANDOM_GAP_PERIODS,
     Segment,
@@ -27,8 +29,6 @@ from hil.mavlink.benchvehicle import (
     schedule,
     yaw_tag,
 )
-from hil.mavlink.frames import decode
-from hil.mavlink.sender import MotionSender
 
 
 def _port() -> int:
@@ -170,6 +170,7 @@ def test_section_figures(config: Config, platform: Platform) -> None:
     assert [(r["tick_hz"], r["backend"]) for r in table] == [
         (50.0, "mirror"), (100.0, "mirror"), (200.0, "mirror"), (200.0, "can")]
     for r in table:
+        assert "error" not in r, r
         assert r["ticks"] > 0 and r["stopped_by"] is None, r
         _finite_stats(r["latency_ms"])
         assert r["latency_ms"]["n"] + r["latency_ms"]["superseded"] == r["latency_ms"]["sent"]
@@ -184,7 +185,7 @@ def test_attitude_bench_measures_the_lag_and_the_clips(config: Config, platform:
     """The attitude section on short flights: inside the workspace the setpoint follows the
     vehicle's roll and pitch with no lag beyond its tick and within 0.2°; the turns flight
     banks past the workspace and says so in clipped ticks."""
-    from hil.mavlink import benchattitude
+    from lab.bench import attitude as benchattitude
 
     calm = benchattitude.fly(config, platform, "turbulence", 8.0)
     assert calm["ticks"] == 400 and calm["ticks_compared"] > 200
@@ -201,7 +202,7 @@ def test_attitude_reproduction_on_feed_sims_circuit(config: Config, platform: Pl
     climb, level-off, into the first 25° bank), stepped through follow's cue and follower:
     where the workspace allows, roll and pitch within 0.3° of the vehicle's; the bank past
     the platform's tilt is clipped and counted."""
-    from hil.mavlink import benchattitude
+    from lab.bench import attitude as benchattitude
 
     r = benchattitude.fly(config, platform, "circuit", 64.0)
     assert r["ticks_compared"] > 2500 and r["lag_ms"] <= 20.0, r

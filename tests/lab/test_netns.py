@@ -1,4 +1,4 @@
-"""``hil.reliability.netns``: peers first, then the master by exec, in a namespace of their own."""
+"""``hil.testing.netns``: peers first, then the master by exec, in a namespace of their own."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.reliability import netns
+from hil.testing import netns
 
 
 @pytest.fixture(autouse=True)

@@ -6,7 +6,7 @@ import math
 
 from hil.config import Config
 from hil.geometry import Platform
-from sim.bench import BENCH_RATES_HZ, run_bench
+from lab.bench.twin import BENCH_RATES_HZ, run_bench
 
 
 def test_bench_reports_rtf_per_physics_rate(config: Config, platform: Platform) -> None:

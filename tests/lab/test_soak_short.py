@@ -8,9 +8,10 @@ import pytest
 
 from hil.config import load_config
 from hil.geometry import Platform
-from hil.reliability import netns, soakreport
-from hil.reliability.soak import drives_ended_well, part_timeout_s, plan_parts, run_part, soak_ok
-from hil.reliability.wallsoak import run_wall_part
+from hil.testing import netns
+from lab.soak import report as soakreport
+from lab.soak.run import drives_ended_well, part_timeout_s, plan_parts, run_part, soak_ok
+from lab.soak.wall import run_wall_part
 
 
 @pytest.mark.slow

@@ -9,7 +9,7 @@ import pytest
 
 from hil.cli import main
 from hil.errors import EXIT_OK, EXIT_USAGE
-from hil.reliability import soakreport
+from lab.soak import report as soakreport
 
 PART = {"part": "wall-follow", "backend": "can", "clock": "wall", "rate_hz": 50.0, "ticks": 100,
         "duration_s": 2.0, "late_p50_ms": 0.02, "late_p99_ms": 0.3, "late_max_ms": 7.0,

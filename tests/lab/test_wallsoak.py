@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from hil.reliability.wallsoak import HOST_STALL_MS, combine, stopped_by_host
+from lab.soak.wall import HOST_STALL_MS, combine, stopped_by_host
 
 TPDO = "node 1: fault 0x8250 (TPDO1 for SYNC 11601 late: sent after 16.0 ms (node(s) 1, 2, 3, 4, 5, 6))"
 
@@ -75,7 +75,7 @@ def test_segments_add_up_and_pass_only_if_every_stop_was_the_host() -> None:
 
 def test_host_probe_reports_its_wakes(tmp_path: Path) -> None:
     out = tmp_path / "probe.json"
-    proc = subprocess.Popen([sys.executable, "-m", "hil.reliability.hostprobe", str(out)])
+    proc = subprocess.Popen([sys.executable, "-m", "lab.hostprobe", str(out)])
     time.sleep(1.0)
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=10) == 0

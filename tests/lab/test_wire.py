@@ -3,7 +3,7 @@ import struct
 from hypothesis import given
 from hypothesis import strategies as st
 
-from hil.reliability.wire import compare
+from lab.soak.wire import compare
 
 NODES = (1, 2, 3, 4, 5, 6)
 

@@ -6,7 +6,7 @@ import pytest
 
 from hil.config import Config
 from hil.geometry import Platform
-from sim.scenarios import legged_config
+from hil.testing.twinruns import legged_config
 
 
 @pytest.fixture(scope="session")

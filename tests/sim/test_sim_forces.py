@@ -8,7 +8,7 @@ import numpy as np
 from hil.config import Config
 from hil.geometry import Platform
 from hil.statics import inverse_dynamics
-from sim.scenarios import drive, rise_then
+from hil.testing.twinruns import drive, rise_then
 from sim.urdf import effective_mass_model
 from trajectories.library import build
 

@@ -10,7 +10,7 @@ from hil.config import Config
 from hil.geometry import Platform
 from hil.kinematics import forward_kinematics
 from hil.statics import MassModel, static_leg_forces
-from sim.scenarios import (
+from hil.testing.twinruns import (
     PoseFn,
     Run,
     drive,

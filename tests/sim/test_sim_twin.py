@@ -17,8 +17,8 @@ from hil.errors import BackendError
 from hil.geometry import Platform
 from hil.kinematics import inverse_kinematics
 from hil.statics import MassModel, static_leg_forces
+from hil.testing.twinruns import drive, rise_then, smoothstep
 from sim.backend import SimBackend
-from sim.scenarios import drive, rise_then, smoothstep
 from sim.twin import FORCE_UNKNOWN_BAND_M, STOP_CLEARANCE_M, Twin
 
 

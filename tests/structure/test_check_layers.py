@@ -48,12 +48,21 @@ def test_a_clean_tree_has_no_findings(tmp_path: Path) -> None:
 def test_an_upward_import_and_the_lab_from_the_product_are_found(tmp_path: Path) -> None:
     root = _tree(tmp_path, {
         "hil/geometry.py": "from hil.runloop import Runner\n",
-        "hil/runloop.py": "from hil.bench import timing\n",
-        "hil/bench/__init__.py": "",
+        "hil/runloop.py": "from lab.bench import timing\n",
+        "lab/bench/__init__.py": "",
     })
     got = _checker().findings(root)
     assert "hil.geometry (model) imports hil.runloop (bridge): upwards" in got
-    assert "hil.runloop (bridge) imports hil.bench (lab): upwards" in got
+    assert "hil.runloop (bridge) imports lab.bench (lab): upwards" in got
+
+
+def test_a_product_test_that_imports_the_lab_is_found(tmp_path: Path) -> None:
+    root = _tree(tmp_path, {
+        "tests/can/test_x.py": "from lab.bench import canmaster\n",
+        "tests/lab/test_y.py": "import lab.soak.run\n",
+    })
+    assert _checker().test_findings(root) == {
+        "tests/can/test_x.py: a product test imports the lab (lab.bench)"}
 
 
 def test_a_cycle_and_a_local_import_that_dodges_one_are_found(tmp_path: Path) -> None:

@@ -5,9 +5,6 @@ from pathlib import Path
 import pytest
 
 from hil.cli import main
-from hil.config import Config
-from hil.geometry import Platform
-from trajectories.bench import run_bench
 
 
 def test_check_test1_exits_3_with_the_first_violation(capsys: pytest.CaptureFixture[str]) -> None:
@@ -36,11 +33,3 @@ def test_check_limits_prints_leg_speeds(capsys: pytest.CaptureFixture[str]) -> N
     assert main(["check", "--limits"]) == 0
     out = capsys.readouterr().out
     assert "leg speed" in out and "peak leg speed on test2" in out
-
-
-def test_bench_measures(config: Config, platform: Platform) -> None:
-    figures = run_bench(config, platform, segments=5, ticks=20)
-    side = figures["test2_paper_vs_planner_50hz"]
-    paper, ours = side["paper_linear_legs"], side["ruckig_planner"]
-    assert paper["peak_leg_jerk_m_s3"] > ours["peak_leg_jerk_m_s3"] > 0
-    assert figures["planning_us_per_segment"]["fastest"]["n"] == 5

@@ -11,9 +11,9 @@ from traj_checks import assert_within_limits, fd_rates
 from hil.config import Config
 from hil.geometry import Platform
 from hil.kinematics import inverse_kinematics
-from hil.mavlink.benchlegs import cue_of, run_bench
 from hil.mavlink.flights import Flight
 from hil.mavlink.profiles import PROFILES
+from hil.testing.flightcues import cue_of
 from hil.workspace import evaluate
 from trajectories.legspeed import aim, leg_speeds
 from trajectories.streaming import GOVERN_FRACTION, Follower
@@ -162,17 +162,3 @@ def test_a_turbulent_flights_cue_is_held_to_the_legs(config: Config, platform: P
     flips = ((jerk[1:] * jerk[:-1] < 0) & big[1:] & big[:-1]).any(axis=1).sum()
     assert flips < 0.05 * len(poses), flips
     assert follower.mode_counts.get("brake", 0) < 0.02 * len(poses)
-
-
-def test_the_legs_bench_section_measures_all_three_followers(
-        config: Config, platform: Platform) -> None:
-    figures = run_bench(config, platform, seconds=3.0)
-    for name in ("turbulence", "turns"):
-        f = figures[name]
-        assert f["ticks"] == 150
-        for variant in ("pose_limits_only", "brake", "governed"):
-            assert sum(f[variant]["modes"].values()) == 150
-        assert f["governed"]["ticks_over_leg_limit"] == 0
-        assert f["brake"]["ticks_over_leg_limit"] == 0
-        assert "govern" not in f["brake"]["modes"]
-        assert f["pose_limits_only"]["peak_leg_speed_m_s"] >= f["governed"]["peak_leg_speed_m_s"]

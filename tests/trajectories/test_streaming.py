@@ -10,8 +10,8 @@ from traj_checks import assert_within_limits, fd_rates
 from hil.config import Config
 from hil.errors import PlanningError, WorkspaceError
 from hil.geometry import Platform
-from hil.mavlink.benchlegs import cue_of
 from hil.mavlink.sender import SyntheticFlight
+from hil.testing.flightcues import cue_of
 from hil.workspace import evaluate
 from trajectories.legspeed import leg_speeds
 from trajectories.limits import PlannerConfig

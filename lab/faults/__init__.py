@@ -1,0 +1,1 @@
+"""Fault injection: each fault of docs/reliability.md injected into a running chain."""
