@@ -6,6 +6,9 @@ anywhere maps to one documented code (see README, "Exit codes").
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Any
+
 EXIT_OK = 0
 EXIT_FAULT = 1  # a fault during a run; the run ended in a controlled stop
 EXIT_USAGE = 2  # bad input: arguments, config, files; nothing moved
@@ -52,6 +55,27 @@ class BackendError(StewartError):
     exit_code = EXIT_BACKEND
 
 
+@dataclass(frozen=True)
+class FaultRecord:
+    """One fault of a run as the summary keeps it beside its text (``fault_records``):
+    what kind of stop it was, and for a drive's its node and error code, so that what
+    reads a summary compares fields, never searches the text.
+
+    Kinds: ``drive`` (a drive's fault or its loss: node and CiA code), ``stall`` (the
+    host held the loop past ``max_stall_s``), ``guard`` (the workspace guard refused a
+    setpoint), ``source`` (the motion source could give none), ``backend`` (bring-up or
+    I/O), ``internal`` (a bug, stopped safely), ``shutdown`` (while disabling).
+    """
+
+    kind: str
+    text: str
+    node: int | None = None
+    code: int | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        return {"kind": self.kind, "node": self.node, "code": self.code, "text": self.text}
+
+
 class DriveFault(BackendError):
     """A drive reported or caused a fault during motion.
 
@@ -66,6 +90,9 @@ class DriveFault(BackendError):
         self.node = node
         self.code = code
         self.meaning = meaning
+
+    def record(self) -> FaultRecord:
+        return FaultRecord("drive", str(self), self.node, self.code)
 
 
 class Interrupted(StewartError):

@@ -35,6 +35,7 @@ from hil.errors import (
     EXIT_INTERRUPTED,
     EXIT_OK,
     DriveFault,
+    FaultRecord,
     InputError,
     StewartError,
     WorkspaceError,
@@ -157,6 +158,7 @@ class Runner:
         self.guard = Guard(platform)
         self.mass = MassModel.from_config(config)
         self.faults: list[str] = []
+        self.fault_records: list[FaultRecord] = []  # one per text in faults, the same order
         self.events: list[str] = []
         self._peaks = _Peaks()
         self._source: object = None  # the main motion source, for its summary
@@ -324,9 +326,9 @@ class Runner:
                 if ticks > 0 and stall > self.config.scheduler.max_stall_s and not stopping:
                     # The legs held the last setpoint all along; the timeline went on. Resuming
                     # would be a jump (a drive faults on it), so return home from there.
-                    self.faults.append(f"scheduler stalled {stall * 1000:.0f} ms at t={t:.3f} s "
-                                       f"({tick.skipped} deadlines skipped; limit "
-                                       f"{self.config.scheduler.max_stall_s * 1000:.0f} ms)")
+                    self._fault("stall", f"scheduler stalled {stall * 1000:.0f} ms at t={t:.3f} s "
+                                         f"({tick.skipped} deadlines skipped; limit "
+                                         f"{self.config.scheduler.max_stall_s * 1000:.0f} ms)")
                     stopped_by = "stall"
                     ret = self._return_from(state, tm, moving=False)
                     if ret is None:
@@ -340,8 +342,10 @@ class Runner:
                 except (GuardViolation, InputError, WorkspaceError) as exc:
                     # The guard refused the next setpoint, or the source could not give one
                     # (a bad live target, a failed plan): nothing is sent for it.
-                    self.faults.append(str(exc) if isinstance(exc, GuardViolation)
-                                       else f"motion source at t={t:.3f} s: {exc}")
+                    if isinstance(exc, GuardViolation):
+                        self._fault("guard", str(exc))
+                    else:
+                        self._fault("source", f"motion source at t={t:.3f} s: {exc}")
                     if stopping:
                         self.events.append("the return path failed: immediate disable")
                         break
@@ -387,14 +391,14 @@ class Runner:
                 if source.finished(tm):
                     break
         except DriveFault as exc:
-            self.faults.append(str(exc))
+            self._record(exc.record())
             exit_code = EXIT_FAULT
         except StewartError as exc:
-            self.faults.append(str(exc))
+            self._fault("backend", str(exc))
             exit_code = exc.exit_code if ticks == 0 else EXIT_FAULT
         except Exception as exc:  # a bug or an unexpected library error: still stop safely
             log.exception("run loop: unexpected error")
-            self.faults.append(f"internal error: {type(exc).__name__}: {exc}")
+            self._fault("internal", f"internal error: {type(exc).__name__}: {exc}")
             exit_code = EXIT_FAULT
         finally:
             self._shutdown()
@@ -479,12 +483,19 @@ class Runner:
             *(motor_angle_deg(s, act) for s in sp.stroke_m), *(duty(p, pwm) for p in sp.pulse_us),
         ])
 
+    def _record(self, record: FaultRecord) -> None:
+        self.faults.append(record.text)
+        self.fault_records.append(record)
+
+    def _fault(self, kind: str, text: str) -> None:
+        self._record(FaultRecord(kind, text))
+
     def _shutdown(self) -> None:
         for step in (self.backend.disable, self.backend.close):
             try:
                 step()
             except StewartError as exc:
-                self.faults.append(f"during shutdown: {exc}")
+                self._fault("shutdown", f"during shutdown: {exc}")
 
     def _summary(self, sched: Scheduler, track: TrackingError, ticks: int, t_end: float,
                  stopped_by: str | None, exit_code: int) -> dict[str, Any]:
@@ -511,6 +522,7 @@ class Runner:
             "fk_failures": pk.fk_failures,
             "stale_ticks": pk.stale_ticks,
             "faults": list(self.faults),
+            "fault_records": [r.to_json() for r in self.fault_records],
             "events": list(self.events),
             "stopped_by": stopped_by,
             "exit_code": exit_code,

@@ -4,6 +4,23 @@ from __future__ import annotations
 
 from typing import Any
 
+# CiA 301 "RPDO timeout": a drive's missing answer as the master counts it, or the
+# drive's own watch on the master's setpoints.
+CODE_PDO_TIMEOUT = 0x8250
+
+
+def only_pdo_timeouts(summary: dict[str, Any]) -> bool:
+    """Whether a run stopped on drives' PDO time-outs (0x8250) and on nothing else, from
+    its ``fault_records`` (the fields, not the texts)."""
+    records = summary.get("fault_records") or []
+    return bool(records) and all(r.get("kind") == "drive" and r.get("code") == CODE_PDO_TIMEOUT
+                                 for r in records)
+
+
+def fault_kinds(summary: dict[str, Any]) -> set[str]:
+    """The kinds of the faults a run recorded (:class:`hil.errors.FaultRecord`)."""
+    return {str(r.get("kind")) for r in summary.get("fault_records") or []}
+
 # The master's own tick this late means the host held its whole process (drives included).
 HOST_HELD_MS = 10.0
 
@@ -14,8 +31,7 @@ def host_held_ms(summary: dict[str, Any]) -> float | None:
     its send) or the drives' own thread held that long; else None. The soak asks its host
     probe instead; here the threads' own lateness says it (one vCPU can be taken from
     the drives' thread while the master's runs on)."""
-    faults = summary.get("faults") or []
-    if not faults or not all("0x8250" in f for f in faults):
+    if not only_pdo_timeouts(summary):
         return None
     backend = summary.get("backend_summary") or {}
     late = max(float(summary.get("late_max_ms") or 0.0),

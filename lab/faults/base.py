@@ -37,6 +37,7 @@ class Result:
     skipped: str | None = None
     wall_s: float = 0.0
     faults: list[str] = field(default_factory=list)  # the run's own, from its summary
+    fault_records: list[dict[str, Any]] = field(default_factory=list)  # the same, as fields
     host_reruns: list[str] = field(default_factory=list)  # attempts the host stopped, why
 
     def finish(self, **checks: bool) -> Result:
@@ -94,6 +95,7 @@ def record_limits(res: Result, rows: list[Row], summary: dict[str, Any] | None, 
         res.exit_code = summary.get("exit_code")
         res.stopped_by = summary.get("stopped_by")
         res.faults = list(summary.get("faults", []))
+        res.fault_records = list(summary.get("fault_records", []))
         res.detail += [f"fault: {f}" for f in res.faults]
         res.detail += [f"event: {e}" for e in summary.get("events", [])]
 

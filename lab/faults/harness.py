@@ -36,6 +36,7 @@ from pathlib import Path
 
 from hil.config import Config
 from hil.geometry import Platform
+from hil.testing.runs import only_pdo_timeouts
 from lab.faults.base import Result
 from lab.faults.lockstep import (
     sc_bus_error,
@@ -103,7 +104,7 @@ def _once(fn: Scenario, name: str, config: Config, platform: Platform, out: Path
 
 def stopped_by_host(res: Result, host_worst_ms: float | None) -> bool:
     """A failed wall-clock attempt that the host, not the scenario, ended."""
-    return (not res.ok and bool(res.faults) and all("0x8250" in f for f in res.faults)
+    return (not res.ok and only_pdo_timeouts({"fault_records": res.fault_records})
             and host_worst_ms is not None and host_worst_ms >= HOST_STALL_MS)
 
 

@@ -320,6 +320,7 @@ def sc_bus_error_recv(config: Config, platform: Platform, out: Path) -> Result:
     ls, escaped, fb = _with_failing_adapter(config, platform, out, fail_send=False, fail_recv=True)
     record_limits(res, ls.rows, ls.summary or None, platform.stroke_m)
     faults = list(ls.summary.get("faults", [])) if escaped is None else []
+    records = list(ls.summary.get("fault_records", [])) if escaped is None else []
     stopped = ls.drive_states()  # before the harness steps them on alone
     drives_safe, after = _drives_left_alone(ls)
     period = 1.0 / config.scheduler.rate_hz
@@ -336,7 +337,7 @@ def sc_bus_error_recv(config: Config, platform: Platform, out: Path) -> Result:
         "run ends with a reported fault (exit 1, summary written)":
             escaped is None and ls.summary.get("exit_code") == EXIT_FAULT,
         "the fault names the adapter's receive error (0x8100)":
-            bool(faults) and "0x8100" in faults[0] and "receive error" in faults[0],
+            bool(records) and records[0].get("code") == 0x8100 and "receive error" in faults[0],
         "quick stop reached all six": len(stopped) == 6 and all(
             st in ("QUICK_STOP_ACTIVE", "SWITCH_ON_DISABLED") for st in stopped),
         "drives reach a safe state on their own": drives_safe,
@@ -380,8 +381,7 @@ def sc_stall(config: Config, platform: Platform, out: Path) -> Result:
     ls = Lockstep(config, platform, out, arm=arm).run()
     s = ls.summary
     record_limits(res, ls.rows, s, platform.stroke_m)
-    faults = s.get("faults", [])
-    stalled = [f for f in faults if f.startswith("scheduler stalled")]
+    stalled = [r["text"] for r in s.get("fault_records", []) if r.get("kind") == "stall"]
     home = "at home" if at_home(ls.rows) else "NOT at home"
     res.observed = (f"{stalled[0] if stalled else 'no stall fault'}; stopped by {s.get('stopped_by')}; "
                     f"{home} at the end; exit {s.get('exit_code')}")

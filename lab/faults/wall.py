@@ -20,6 +20,7 @@ from hil.config import Config
 from hil.errors import EXIT_BACKEND, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_OK
 from hil.geometry import Platform
 from hil.testing import netns
+from hil.testing.runs import fault_kinds
 from lab.faults.base import (
     CLI,
     Result,
@@ -277,7 +278,7 @@ def sc_feed_flood(config: Config, platform: Platform, out: Path) -> Result:
                         f"{f['loss_events']} losses")
         res.safe_state = "n/a: no safe state needed; it must keep following"
         return {"kept following (no feed loss)": f["loss_events"] == 0,
-                "no stall fault": not any("stalled" in x for x in s.get("faults", [])),
+                "no stall fault": "stall" not in fault_kinds(s),
                 "parked at home": at_home(rows)}
     # The flood outlasts the run (it is stopped when the run ends): a sender that ended
     # first would be a feed loss in the park, the sender's doing, not the flood's. With

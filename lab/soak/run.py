@@ -169,6 +169,7 @@ def run_part(part: Part, timeout_s: float) -> dict[str, Any]:
             "limit_violations",
             "guard_refusals",
             "faults",
+            "fault_records",
             "backend",
             "clock",
             "gc",

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from hil.testing.runs import only_pdo_timeouts
 from lab.soak.run import Part, run_part
 
 # A stall at least this long in the master's last seconds explains a missed TPDO deadline.
@@ -25,8 +26,7 @@ MAX_SEGMENTS = 20
 
 def stopped_by_host(r: dict[str, Any]) -> float | None:
     """The host stall (ms) behind a run's TPDO stop, or None if that is not how it ended."""
-    faults = r.get("faults") or []
-    if r.get("exit_code") != 1 or not faults or not all("0x8250" in f for f in faults):
+    if r.get("exit_code") != 1 or not only_pdo_timeouts(r):
         return None
     if r.get("limit_violations") != 0:
         return None

@@ -21,6 +21,7 @@ from hil.geometry import Platform
 from hil.motion import PlannedMotion, plan_run
 from hil.runloop import Runner
 from hil.testing.injectors import DriveBusTap, first
+from hil.testing.runs import only_pdo_timeouts
 from tests.can.conftest import hold, ramp
 from trajectories import library
 
@@ -270,6 +271,9 @@ def test_fault_through_the_run_loop(config: Config, platform: Platform, channel:
     s = result.summary
     assert result.exit_code == EXIT_FAULT
     assert s["faults"][0].startswith("node 3: fault 0x8611 (EMCY: following error")
+    # What reads the summary compares the record's fields (hil.testing.runs), not its text.
+    assert s["fault_records"][0] == {"kind": "drive", "node": 3, "code": 0x8611, "text": s["faults"][0]}
+    assert not only_pdo_timeouts(s)
     assert s["backend_summary"]["fault"]["node"] == 3
     assert any("quick stop of all drives" in e for e in s["backend_summary"]["events"])
     assert s["exit_code"] == EXIT_FAULT and s["ticks"] > 0

@@ -14,12 +14,13 @@ from hil.config import Config
 from hil.geometry import Platform
 from lab.faults import harness as faults
 from lab.faults.base import Result
+from tests.lab.records import records_of
 
 TPDO = "node 2: fault 0x8250 (TPDO1 for SYNC 102 not within 19.0 ms (node(s) 2, 3, 4, 5, 6 silent))"
 
 
 def _failed(*fault: str) -> Result:
-    r = Result("x", "f", "e", faults=list(fault))
+    r = Result("x", "f", "e", faults=list(fault), fault_records=records_of(list(fault)))
     return r.finish(**{"exit 4": False})
 
 

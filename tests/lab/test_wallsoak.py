@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from lab.soak.wall import HOST_STALL_MS, combine, stopped_by_host
+from tests.lab.records import records_of
 
 TPDO = "node 1: fault 0x8250 (TPDO1 for SYNC 11601 late: sent after 16.0 ms (node(s) 1, 2, 3, 4, 5, 6))"
 
@@ -18,7 +19,8 @@ TPDO = "node 1: fault 0x8250 (TPDO1 for SYNC 11601 late: sent after 16.0 ms (nod
 def seg(exit_code: int = 0, faults: list[str] | None = None, stalls: list[list[float]] | None = None,
         ticks: int = 100, **extra: Any) -> dict[str, Any]:
     r: dict[str, Any] = {
-        "part": "wall-spiral", "exit_code": exit_code, "faults": faults or [], "wall_s": ticks / 50 + 1,
+        "part": "wall-spiral", "exit_code": exit_code, "faults": faults or [],
+        "fault_records": records_of(faults or []), "wall_s": ticks / 50 + 1,
         "ticks": ticks, "duration_s": ticks / 50, "overruns": 1, "skipped": 0, "limit_violations": 0,
         "guard_refusals": 0, "late_p99_ms": 0.1, "late_max_ms": 3.0, "max_err_mm": 1.0, "max_err_deg": 0.1,
         "rss_start_mb": 50.0, "rss_end_mb": 50.5,
@@ -73,9 +75,21 @@ def test_segments_add_up_and_pass_only_if_every_stop_was_the_host() -> None:
     assert combine("wall-spiral", [first, lost], [stop])["wire"]["ok"] is False
 
 
+def _catches(pid: int, sig: int) -> bool:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("SigCgt:"):
+            return bool(int(line.split()[1], 16) >> (sig - 1) & 1)
+    return False
+
+
 def test_host_probe_reports_its_wakes(tmp_path: Path) -> None:
     out = tmp_path / "probe.json"
     proc = subprocess.Popen([sys.executable, "-m", "lab.hostprobe", str(out)])
+    # A busy host can take more than a second to start it: SIGTERM only once the probe
+    # catches it (its bit in /proc's SigCgt), else it would die of it, exit -15.
+    end = time.monotonic() + 60.0
+    while not _catches(proc.pid, signal.SIGTERM) and time.monotonic() < end:
+        time.sleep(0.05)
     time.sleep(1.0)
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=10) == 0
