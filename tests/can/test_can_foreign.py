@@ -81,6 +81,11 @@ def external(config: Config, platform: Platform, channel: str, **options: Any) -
     opts: dict[str, Any] = {"channel": channel, "clock": "wall", "drives": "external",
                             "peer_in_process": True}
     opts.update(options)
+    # The foreign drives' heartbeats come from a canopen timer thread in this test's own
+    # process: two busy loops beside a two-worker run held it 514 ms, past the 350 ms a
+    # real drive's hardware-timed heartbeat is allowed. None of these tests is about a
+    # lost heartbeat (tests/can/test_can_faults.py is), so the master waits 2 s here.
+    config = config.replace("can", heartbeat_timeout_s=2.0)
     return CanBackend(config, platform, BackendOptions(opts))
 
 
@@ -148,7 +153,8 @@ def test_foreign_drives_come_up_in_their_own_units(
         assert d.value(0x1801, 1) & 0x80000000
         # 6: its own safety net, written and read back.
         assert d.value(0x6007) == 3 and d.value(0x1029, 1) == 0 and d.value(0x1400, 5) == 200
-        assert ((0x1016, 1, ((127 << 16) | 350).to_bytes(4, "little")) in d.sdo_writes
+        hb_ms = round(b.cfg.heartbeat_timeout_s * 1000)  # 2000 here, see external()
+        assert ((0x1016, 1, ((127 << 16) | hb_ms).to_bytes(4, "little")) in d.sdo_writes
                 and d.value(0x1016, 1) == 0)  # consumer on for the run, off after a clean one
         assert d.value(0x1006) == 20000
         assert d.value(0x6085) == round(2.0 * CPM)

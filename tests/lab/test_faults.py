@@ -14,6 +14,7 @@ from hil.errors import EXIT_OK
 from hil.geometry import Platform
 from lab.faults.base import Row, max_outside_m
 from lab.faults.harness import SCENARIOS, run_scenario
+from tests.lab.records import records_of
 
 FAST = ["drive-silent", "tpdo-dropped", "tpdo-delayed", "emcy", "following-error", "drive-reboot",
         "stall-200ms", "bus-error-recv"]
@@ -81,7 +82,8 @@ def test_only_a_host_held_stop_before_the_injection_reruns_a_wall_scenario(
     def ls(faults: list[str], late_ms: float, injected: float | None, *, sent_ms: float = 0.0,
            drives_ms: float = 0.0) -> Lockstep:
         run = Lockstep(config, platform, tmp_path)
-        run.summary = {"faults": faults, "late_max_ms": late_ms, "sent_late_max_ms": sent_ms,
+        run.summary = {"faults": faults, "fault_records": records_of(faults),
+                       "late_max_ms": late_ms, "sent_late_max_ms": sent_ms,
                        "backend_summary": {"drive_tick_late_max_ms": drives_ms}}
         run.t_inject = injected
         return run
