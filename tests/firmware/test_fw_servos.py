@@ -58,7 +58,7 @@ def test_servos_refusals(tmp_path: Path) -> None:
 def test_servos_moving_the_twin_report_their_end(tmp_path: Path) -> None:
     report = tmp_path / "drives.json"
     rc = main(["servos", "--interface", "virtual", "--channel", f"fw-twin-{uuid.uuid4().hex}", "--twin",
-               "--duration", "0.5", "--report", str(report)])
+               "--duration", "2", "--report", str(report)])
     assert rc == 0
     rep = json.loads(report.read_text())
     assert sorted(rep["nodes"]) == ["1", "2", "3", "4", "5", "6"]
@@ -68,9 +68,10 @@ def test_servos_moving_the_twin_report_their_end(tmp_path: Path) -> None:
     assert all(n["pulse_ns"] == 0 for n in rep["nodes"].values())
     # The twin's load came back to each drive: unknown at home, on the end stop (docs/twin.md).
     assert all("load_n" in n and n["load_n"] is None for n in rep["nodes"].values())
-    # The twin ran (how far in 0.5 s of wall time depends on the host: 0.26 s beside two busy
-    # loops) and stayed closed.
-    assert 0.0 < rep["twin"]["time_s"] < 5.0 and rep["twin"]["max_constraint_gap_m"] < 1e-4
+    # The twin ran (how far in 2 s of wall time depends on the host: in 0.5 s it ran 0.26 s
+    # beside two busy loops, and beside them and a second test worker a drive's load was
+    # still not the end stop's at the end) and stayed closed.
+    assert 0.0 < rep["twin"]["time_s"] < 20.0 and rep["twin"]["max_constraint_gap_m"] < 1e-4
     assert max(abs(p) for p in rep["positions_m"]) < 1e-3
 
 
