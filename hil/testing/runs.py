@@ -4,15 +4,12 @@ from __future__ import annotations
 
 from typing import Any
 
-# CiA 301 "RPDO timeout": a drive's missing answer as the master counts it, or the
-# drive's own watch on the master's setpoints.
-CODE_PDO_TIMEOUT = 0x8250
+from hil.canmaster.cycle import CODE_PDO_TIMEOUT
 
 
-def only_pdo_timeouts(summary: dict[str, Any]) -> bool:
-    """Whether a run stopped on drives' PDO time-outs (0x8250) and on nothing else, from
-    its ``fault_records`` (the fields, not the texts)."""
-    records = summary.get("fault_records") or []
+def only_pdo_timeouts(records: list[dict[str, Any]]) -> bool:
+    """Whether a run's ``fault_records`` are drives' PDO time-outs (0x8250) and nothing
+    else: the fields, not the texts."""
     return bool(records) and all(r.get("kind") == "drive" and r.get("code") == CODE_PDO_TIMEOUT
                                  for r in records)
 
@@ -31,7 +28,7 @@ def host_held_ms(summary: dict[str, Any]) -> float | None:
     its send) or the drives' own thread held that long; else None. The soak asks its host
     probe instead; here the threads' own lateness says it (one vCPU can be taken from
     the drives' thread while the master's runs on)."""
-    if not only_pdo_timeouts(summary):
+    if not only_pdo_timeouts(summary.get("fault_records") or []):
         return None
     backend = summary.get("backend_summary") or {}
     late = max(float(summary.get("late_max_ms") or 0.0),

@@ -104,7 +104,7 @@ def _once(fn: Scenario, name: str, config: Config, platform: Platform, out: Path
 
 def stopped_by_host(res: Result, host_worst_ms: float | None) -> bool:
     """A failed wall-clock attempt that the host, not the scenario, ended."""
-    return (not res.ok and only_pdo_timeouts({"fault_records": res.fault_records})
+    return (not res.ok and only_pdo_timeouts(res.fault_records)
             and host_worst_ms is not None and host_worst_ms >= HOST_STALL_MS)
 
 

@@ -26,7 +26,7 @@ MAX_SEGMENTS = 20
 
 def stopped_by_host(r: dict[str, Any]) -> float | None:
     """The host stall (ms) behind a run's TPDO stop, or None if that is not how it ended."""
-    if r.get("exit_code") != 1 or not only_pdo_timeouts(r):
+    if r.get("exit_code") != 1 or not only_pdo_timeouts(r.get("fault_records") or []):
         return None
     if r.get("limit_violations") != 0:
         return None

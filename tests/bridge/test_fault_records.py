@@ -15,6 +15,10 @@ def _summary(*records: FaultRecord, late_ms: float = 0.0) -> dict[str, Any]:
             "late_max_ms": late_ms}
 
 
+def _records(*records: FaultRecord) -> list[dict[str, Any]]:
+    return [r.to_json() for r in records]
+
+
 def test_a_drive_fault_records_its_node_and_code() -> None:
     rec = DriveFault(4, 0x8250, "TPDO1 missing 3 cycles in a row").record()
     assert rec == FaultRecord("drive", "node 4: fault 0x8250 (TPDO1 missing 3 cycles in a row)", 4, 0x8250)
@@ -23,13 +27,13 @@ def test_a_drive_fault_records_its_node_and_code() -> None:
 
 def test_pdo_time_outs_alone_are_told_by_their_fields_not_their_text() -> None:
     timeout = DriveFault(2, 0x8250, "TPDO1 missing").record()
-    assert only_pdo_timeouts(_summary(timeout, DriveFault(5, 0x8250, "RPDO time-out").record()))
-    assert not only_pdo_timeouts(_summary(timeout, DriveFault(3, 0x8611, "following error").record()))
-    assert not only_pdo_timeouts(_summary())
+    assert only_pdo_timeouts(_records(timeout, DriveFault(5, 0x8250, "RPDO time-out").record()))
+    assert not only_pdo_timeouts(_records(timeout, DriveFault(3, 0x8611, "following error").record()))
+    assert not only_pdo_timeouts(_records())
     # A text that merely names the code is not a drive's time-out.
-    assert not only_pdo_timeouts(_summary(FaultRecord("backend", "bring-up: 0x8250 seen at boot")))
+    assert not only_pdo_timeouts(_records(FaultRecord("backend", "bring-up: 0x8250 seen at boot")))
     # Nor a summary with texts and no records (written before records existed).
-    assert not only_pdo_timeouts({"faults": [timeout.text]})
+    assert host_held_ms({"faults": [timeout.text], "late_max_ms": 25.0}) is None
 
 
 def test_host_held_needs_the_time_outs_and_the_lateness() -> None:

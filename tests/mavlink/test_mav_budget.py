@@ -14,6 +14,8 @@ import dataclasses
 import os
 import socket
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 os.environ["MAVLINK20"] = "1"
 
@@ -42,13 +44,19 @@ class SteppingClock:
         return self.t
 
 
-def _pair(budget_steps: int = BUDGET_STEPS) -> tuple[MavlinkFeed, MotionSender, SteppingClock]:
-    clock = SteppingClock()
+@contextmanager
+def _pair(budget_steps: int = BUDGET_STEPS) -> Iterator[tuple[MavlinkFeed, MotionSender]]:
+    """A feed on the stepping clock and a sender to it, both closed after."""
     config = MavlinkConfig(poll_budget_s=budget_steps * STEP_S, stream_request=False)
-    feed = MavlinkFeed("udpin:127.0.0.1:0", config, clock=clock)
+    feed = MavlinkFeed("udpin:127.0.0.1:0", config, clock=SteppingClock())
     addr = feed.local_address
     assert addr is not None
-    return feed, MotionSender(f"udpout:127.0.0.1:{addr[1]}"), clock
+    sender = MotionSender(f"udpout:127.0.0.1:{addr[1]}")
+    try:
+        yield feed, sender
+    finally:
+        sender.close()
+        feed.close()
 
 
 def _lock(feed: MavlinkFeed, sender: MotionSender) -> None:
@@ -71,8 +79,7 @@ def _roll_tag(roll: float) -> int:
 
 
 def test_decoding_stops_at_the_budget_and_the_newest_sample_still_wins() -> None:
-    feed, sender, _ = _pair(budget_steps=80)
-    try:
+    with _pair(budget_steps=80) as (feed, sender):
         _lock(feed, sender)
         _send_attitudes(sender, range(60))
         s = feed.poll()
@@ -88,17 +95,13 @@ def test_decoding_stops_at_the_budget_and_the_newest_sample_still_wins() -> None
         assert summary["over_budget"] == 32 and summary["superseded"] == 32
         assert summary["budget_polls"] == 1 and summary["drops_total"] == 0
         assert feed.ok and feed.poll() is None  # nothing new, and nothing lost
-    finally:
-        sender.close()
-        feed.close()
 
 
 def test_a_poll_with_no_more_than_the_floor_is_decoded_whole_however_late() -> None:
     # A host that stalls the bridge inside an ordinary poll: the budget is long spent
     # (one step), yet the few datagrams waiting are all decoded, as on a calm host.
     # (Reading stops at DRAIN_BUDGETS budgets: 8 steps, the 8th read.)
-    feed, sender, _ = _pair(budget_steps=1)
-    try:
+    with _pair(budget_steps=1) as (feed, sender):
         _lock(feed, sender)
         _send_attitudes(sender, range(BUDGET_FLOOR))
         s = feed.poll()
@@ -106,28 +109,20 @@ def test_a_poll_with_no_more_than_the_floor_is_decoded_whole_however_late() -> N
         assert feed.accepted["ATTITUDE"] == BUDGET_FLOOR
         assert feed.over_budget == feed.superseded == 0
         assert feed.budget_polls == 1  # it reached the budget, and left nothing for it
-    finally:
-        sender.close()
-        feed.close()
 
 
 def test_with_room_in_the_budget_every_datagram_is_decoded() -> None:
-    feed, sender, _ = _pair(budget_steps=1000)
-    try:
+    with _pair(budget_steps=1000) as (feed, sender):
         _lock(feed, sender)
         _send_attitudes(sender, range(40))
         s = feed.poll()
         assert s is not None and _roll_tag(s.attitude_rad[0]) == 39
         assert feed.accepted["ATTITUDE"] == 40
         assert feed.over_budget == feed.superseded == feed.budget_polls == 0
-    finally:
-        sender.close()
-        feed.close()
 
 
 def test_reading_stops_at_drain_budgets_and_the_rest_waits_for_the_next_poll() -> None:
-    feed, sender, _ = _pair(budget_steps=8)
-    try:
+    with _pair(budget_steps=8) as (feed, sender):
         _lock(feed, sender)
         _send_attitudes(sender, range(100))
         first = feed.poll()
@@ -146,14 +141,10 @@ def test_reading_stops_at_drain_budgets_and_the_rest_waits_for_the_next_poll() -
         # Every datagram sent is accounted for: decoded or left by the budget.
         assert feed.accepted["ATTITUDE"] + feed.over_budget == 100
         assert feed.loss_events == 0 and feed.ok
-    finally:
-        sender.close()
-        feed.close()
 
 
 def test_a_flood_before_the_lock_still_locks_on_the_heartbeat() -> None:
-    feed, sender, _ = _pair(budget_steps=8)
-    try:
+    with _pair(budget_steps=8) as (feed, sender):
         sender.heartbeat()
         _send_attitudes(sender, range(100))
         # 64 reads (DRAIN_BUDGETS); the heartbeat is the first of the floor's 8 decodes:
@@ -165,15 +156,11 @@ def test_a_flood_before_the_lock_still_locks_on_the_heartbeat() -> None:
         s = feed.poll()
         assert s is not None and _roll_tag(s.attitude_rad[0]) == 99
         assert feed.drops["before_lock"] == 0  # none decoded before the lock, none wasted
-    finally:
-        sender.close()
-        feed.close()
 
 
 def test_a_junk_flood_under_the_budget_never_hides_the_vehicle() -> None:
-    feed, sender, _ = _pair(budget_steps=180)
-    junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
+    with (_pair(budget_steps=180) as (feed, sender),
+          socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as junk):
         _lock(feed, sender)
         addr = feed.local_address
         assert addr is not None
@@ -191,10 +178,6 @@ def test_a_junk_flood_under_the_budget_never_hides_the_vehicle() -> None:
         # of the 65) is decoded all the same.
         assert feed.drops["garbage"] == 8 + 29 and feed.over_budget == 27
         assert feed.superseded == 85 + 27 and feed.budget_polls == 1
-    finally:
-        junk.close()
-        sender.close()
-        feed.close()
 
 
 def test_newest_marks_the_sources_newest_per_kind_and_at_most_max_newest() -> None:
