@@ -329,8 +329,8 @@ class Cycle:
 
         A node that does not answer within the wait is stale for this tick (in
         ``stale``; ``last`` keeps its newest sample) and the cycle goes on, until
-        the watch (:mod:`hil.canmaster.watch`) says stop: then a CycleFault, as for
-        a node that never answered at all. ``check``: "run" (during motion:
+        the watch (:mod:`hil.canmaster.watch`) says stop: then a CycleFault. A node
+        that has not answered yet at all is judged the same way. ``check``: "run" (during motion:
         anything but OPERATION ENABLED, and a following-error bit, is a fault),
         "enable" (a drive in FAULT is reported in its statusword, not raised),
         "shutdown" (nothing raises; whatever came back).
@@ -399,9 +399,9 @@ class Cycle:
             else:
                 self.watch.missed(n)
         st.tpdo_missing += len(missing)
-        never = [n for n in missing if n not in self.last]
-        if never:
-            self._stop_for(never[0], "no TPDO1 at all yet")
+        # A node yet to answer at all is judged as one that stopped answering: a stale tick
+        # is no stop (a host hiccup at the first SYNC is no fault of the drive's), three in a
+        # row are. Callers that need a first reading wait for it (power.walk_to_enabled).
         # The age of the newest reading is judged now; a miss at the next SYNC (_judge).
         age = self.watch.too_old(sync_t)
         if age is not None:

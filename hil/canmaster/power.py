@@ -56,6 +56,11 @@ def walk_to_enabled(cycle: Cycle, ids: list[int], targets: list[int], pace: Pace
     while True:
         cycle.exchange(cws, targets, check="enable")
         got = cycle.last  # a node that missed this SYNC: its newest answer
+        if any(n not in got for n in ids):
+            # No answer yet from some drive (the host held at the first SYNC): nothing to
+            # walk from. The cycle's watch stops it if it stays silent (tpdo_miss_cycles).
+            pace()
+            continue
         states = {n: od.decode_statusword(got[n].statusword) for n in ids}
         if all(s is od.State402.OPERATION_ENABLED for s in states.values()):
             return

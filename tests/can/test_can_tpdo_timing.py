@@ -18,7 +18,7 @@ import pytest
 from hil.canmaster import objects as od
 from hil.canmaster.backend import CanBackend
 from hil.config import Config
-from hil.errors import DriveFault
+from hil.errors import BackendError, DriveFault
 from hil.testing.injectors import DriveBusTap, first
 from tests.can.conftest import hold
 
@@ -153,3 +153,41 @@ def test_a_cycle_held_in_its_own_receiving_takes_the_answers_on_the_bus_as_on_ti
     assert s["fault"] is None and not armed[0]
     assert all(v == v for row in seen for v in row)  # no stale leg: every answer was in time
     assert s["tpdo_late"] == 0 and s["tpdo_missing"] == 0 and s["tpdo_duplicates"] == 0
+
+
+def _tapped(make: Callable[..., CanBackend], cfg: Config) -> tuple[CanBackend, DriveBusTap]:
+    """Connected, not enabled: the tap is in place before the first SYNC."""
+    box: list[DriveBusTap] = []
+
+    def wrap(bus: can.BusABC) -> Any:
+        box.append(DriveBusTap(bus))
+        return box[0]
+
+    b = make(cfg, start_stroke_m=START, clock="wall", rate_hz=RATE_HZ, drive_bus_wrap=wrap)
+    b.connect()
+    return b, box[0]
+
+
+def test_a_drive_yet_to_answer_at_enable_is_stale_not_a_stop(
+        backend_factory: Callable[..., CanBackend], slow_config: Config) -> None:
+    # Node 4's answers to the first two SYNCs are lost (the host held at enable, seen beside
+    # two busy loops: it had stopped at once, "no TPDO1 at all yet"). The walk waits for it.
+    b, tap = _tapped(backend_factory, slow_config)
+    tap.drop = first(2, lambda m: m.arbitration_id == od.COB_TPDO1 + 4)
+    b.enable()
+    hold(b, START, 2)
+    s = b.summary()
+    assert tap.dropped == 2 and s["fault"] is None
+    assert s["tpdo_watch"]["4"]["missed"] == 2 and s["tpdo_watch"]["4"]["longest_run"] == 2
+    assert b.read().stroke_m == pytest.approx(START, abs=1e-5)
+
+
+def test_a_drive_that_never_answers_stops_enable_after_three_syncs(
+        backend_factory: Callable[..., CanBackend], slow_config: Config) -> None:
+    b, tap = _tapped(backend_factory, slow_config)
+    tap.drop = lambda m: m.arbitration_id == od.COB_TPDO1 + 2
+    with pytest.raises(BackendError) as err:
+        b.enable()
+    assert str(err.value).startswith("can: during enable: node 2: fault 0x8250 (TPDO1 missing 3 SYNCs "
+                                     "in a row (limit [can] tpdo_miss_cycles = 3), at SYNC 4")
+    assert b.summary()["tpdo_watch"]["2"]["missed"] == 3
