@@ -12,105 +12,19 @@ import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar
 
-from hil.configbase import build_section, in_range, non_negative, positive, require
+from hil.canmaster.config import CanConfig
+from hil.configbase import build_section, in_range, positive, require
 from hil.errors import ConfigError
-
-EulerOrder = Literal["zyx", "xyz"]
-
-
-@dataclass(frozen=True)
-class GeometryConfig:
-    """Anchor layout and joint limits.
-
-    Legs 2k and 2k+1 (0-based) share base pair k; legs 2k+1 and 2k+2 share a
-    platform pair, so each leg crosses to the neighbouring pair (docs/geometry.md).
-    """
-
-    SECTION: ClassVar[str] = "geometry"
-    base_radius_m: float = 0.200
-    platform_radius_m: float = 0.200
-    half_angle_deg: float = 12.0
-    base_pair_centres_deg: tuple[float, float, float] = (210.0, 90.0, 330.0)
-    platform_pair_centres_deg: tuple[float, float, float] = (270.0, 150.0, 30.0)
-    home_height_m: float = 0.2575
-    neutral_z_m: float = 0.100
-    base_cone_deg: float = 45.0
-    platform_cone_deg: float = 45.0
-    max_condition: float = 40.0
-    euler: EulerOrder = "zyx"
-
-    def __post_init__(self) -> None:
-        positive(self, "base_radius_m")
-        positive(self, "platform_radius_m")
-        in_range(self, "half_angle_deg", 0.0, 60.0, open_lo=True, open_hi=True)
-        in_range(self, "base_pair_centres_deg", -360.0, 360.0)
-        in_range(self, "platform_pair_centres_deg", -360.0, 360.0)
-        positive(self, "home_height_m")
-        # Above home (the retracted end), and whether the stroke reaches it is
-        # checked with the actuator in Platform.from_sections.
-        in_range(self, "neutral_z_m", 0.0, 10.0)
-        in_range(self, "base_cone_deg", 0.0, 90.0, open_lo=True, open_hi=True)
-        in_range(self, "platform_cone_deg", 0.0, 90.0, open_lo=True, open_hi=True)
-        in_range(self, "max_condition", 1.0, 1e9, open_lo=True)
-        require(self.euler in ("zyx", "xyz"), self, "euler", "must be 'zyx' or 'xyz'")
-
-
-@dataclass(frozen=True)
-class ActuatorConfig:
-    """One lead-screw actuator: stroke from the retracted home, screw, limits, leg masses.
-
-    The cylinder turns with the leg about the base joint, its centre of mass
-    ``cylinder_com_m`` from that joint; the rod slides in it, its centre of mass
-    ``rod_com_m`` from the platform joint. Both are used by statics and the twin.
-    """
-
-    SECTION: ClassVar[str] = "actuator"
-    stroke_m: float = 0.190
-    lead_m: float = 0.005
-    max_speed_m_s: float = 0.100
-    max_force_n: float = 250.0
-    end_margin_m: float = 0.001
-    time_constant_s: float = 0.010
-    cylinder_mass_kg: float = 0.0
-    cylinder_com_m: float = 0.08
-    rod_mass_kg: float = 0.0
-    rod_com_m: float = 0.08
-
-    def __post_init__(self) -> None:
-        positive(self, "stroke_m")
-        positive(self, "lead_m")
-        positive(self, "max_speed_m_s")
-        positive(self, "max_force_n")
-        non_negative(self, "end_margin_m")
-        require(self.end_margin_m < self.stroke_m / 2, self, "end_margin_m", "must be < stroke_m/2")
-        positive(self, "time_constant_s")
-        non_negative(self, "cylinder_mass_kg")
-        non_negative(self, "cylinder_com_m")
-        non_negative(self, "rod_mass_kg")
-        non_negative(self, "rod_com_m")
-
-
-@dataclass(frozen=True)
-class PayloadConfig:
-    """What the platform carries: the top plate and a payload at an offset (platform frame)."""
-
-    SECTION: ClassVar[str] = "payload"
-    platform_mass_kg: float = 14.0
-    payload_mass_kg: float = 20.0
-    com_offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    gravity_m_s2: float = 9.81
-
-    def __post_init__(self) -> None:
-        positive(self, "platform_mass_kg")
-        in_range(self, "payload_mass_kg", 0.0, 1000.0)
-        in_range(self, "com_offset_m", -1.0, 1.0)
-        in_range(self, "gravity_m_s2", 0.0, 100.0)
-
-    @property
-    def total_mass_kg(self) -> float:
-        return self.platform_mass_kg + self.payload_mass_kg
+from hil.mavlink.config import CueingConfig, MavlinkConfig
+from hil.platformconfig import ActuatorConfig as ActuatorConfig
+from hil.platformconfig import EulerOrder as EulerOrder
+from hil.platformconfig import GeometryConfig as GeometryConfig
+from hil.platformconfig import PayloadConfig as PayloadConfig
+from sim.config import SimConfig
+from trajectories.limits import PlannerConfig
+from trajectories.shapes import SpiralParams
 
 
 @dataclass(frozen=True)
@@ -151,32 +65,21 @@ class SchedulerConfig:
         positive(self, "max_stall_s")
 
 
-def _sections() -> dict[str, type[Any]]:
-    # Sections owned by other packages are imported here, not at module level of
-    # those packages, so importing a section never pulls in heavy dependencies.
-    from hil.canmaster.config import CanConfig
-    from hil.mavlink.config import CueingConfig, MavlinkConfig
-    from sim.config import SimConfig
-    from trajectories.limits import PlannerConfig
-    from trajectories.spiral import SpiralParams
-
-    return {
-        "geometry": GeometryConfig,
-        "actuator": ActuatorConfig,
-        "payload": PayloadConfig,
-        "pwm": PwmConfig,
-        "scheduler": SchedulerConfig,
-        "planner": PlannerConfig,
-        "spiral": SpiralParams,
-        "can": CanConfig,
-        "sim": SimConfig,
-        "mavlink": MavlinkConfig,
-        "cueing": CueingConfig,
-    }
-
-
-def _default(section: str) -> Any:
-    return _sections()[section]()
+# Every section by its TOML name. Each is a light module of its own package: loading a
+# config imports no planner, bus or simulator.
+SECTIONS: dict[str, type[Any]] = {
+    "geometry": GeometryConfig,
+    "actuator": ActuatorConfig,
+    "payload": PayloadConfig,
+    "pwm": PwmConfig,
+    "scheduler": SchedulerConfig,
+    "planner": PlannerConfig,
+    "spiral": SpiralParams,
+    "can": CanConfig,
+    "sim": SimConfig,
+    "mavlink": MavlinkConfig,
+    "cueing": CueingConfig,
+}
 
 
 @dataclass(frozen=True)
@@ -186,18 +89,17 @@ class Config:
     payload: PayloadConfig = field(default_factory=PayloadConfig)
     pwm: PwmConfig = field(default_factory=PwmConfig)
     scheduler: SchedulerConfig = field(default_factory=SchedulerConfig)
-    # Typed as Any so this module need not import the owning packages at load time.
-    planner: Any = field(default_factory=lambda: _default("planner"))
-    spiral: Any = field(default_factory=lambda: _default("spiral"))
-    can: Any = field(default_factory=lambda: _default("can"))
-    sim: Any = field(default_factory=lambda: _default("sim"))
-    mavlink: Any = field(default_factory=lambda: _default("mavlink"))
-    cueing: Any = field(default_factory=lambda: _default("cueing"))
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    spiral: SpiralParams = field(default_factory=SpiralParams)
+    can: CanConfig = field(default_factory=CanConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    mavlink: MavlinkConfig = field(default_factory=MavlinkConfig)
+    cueing: CueingConfig = field(default_factory=CueingConfig)
 
     def replace(self, section: str, **changes: Any) -> Config:
         """A copy with some keys of one section changed (validated again)."""
-        if section not in _sections():
-            raise ConfigError(f"unknown section [{section}]; allowed: {', '.join(_sections())}")
+        if section not in SECTIONS:
+            raise ConfigError(f"unknown section [{section}]; allowed: {', '.join(SECTIONS)}")
         current = getattr(self, section)
         data = {f.name: getattr(current, f.name) for f in dataclasses.fields(current)}
         data.update(changes)
@@ -205,7 +107,7 @@ class Config:
 
 
 def config_from_mapping(data: dict[str, Any]) -> Config:
-    sections = _sections()
+    sections = SECTIONS
     unknown = sorted(set(data) - set(sections))
     if unknown:
         raise ConfigError(f"unknown section [{unknown[0]}]; allowed: {', '.join(sections)}")

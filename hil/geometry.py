@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from hil.config import ActuatorConfig, Config, EulerOrder, GeometryConfig
 from hil.errors import ConfigError
+from hil.platformconfig import ActuatorConfig, EulerOrder, GeometryConfig, PlatformSections
 
 Array = npt.NDArray[np.float64]
 
@@ -77,7 +77,7 @@ class Platform:
     char_length_m: float  # scales rotations to metres in the condition number
 
     @classmethod
-    def from_config(cls, config: Config) -> Platform:
+    def from_config(cls, config: PlatformSections) -> Platform:
         return cls.from_sections(config.geometry, config.actuator)
 
     @classmethod

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from hil.config import EulerOrder
+from hil.platformconfig import EulerOrder
 
 Array = npt.NDArray[np.float64]
 

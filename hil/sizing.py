@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hil.config import Config
 from hil.geometry import Platform
 from hil.kinematics import leg_vectors
+from hil.platformconfig import PlatformSections
 from hil.statics import MassModel, static_leg_forces
 
 PAPER_MASS_KG = 34.0
@@ -43,7 +43,7 @@ def _leg_elevation_deg(platform: Platform, pose: np.ndarray) -> float:
     return float(np.degrees(np.arcsin(v[:, 2] / np.linalg.norm(v, axis=1))).mean())
 
 
-def sizing_rows(config: Config, platform: Platform) -> list[Row]:
+def sizing_rows(config: PlatformSections, platform: Platform) -> list[Row]:
     g = config.payload.gravity_m_s2
     w = PAPER_MASS_KG * g
     th = math.radians(PAPER_LEG_ANGLE_DEG)

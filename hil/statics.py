@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from hil.config import ActuatorConfig, Config, PayloadConfig
 from hil.geometry import Platform
 from hil.kinematics import as_poses, inverse_kinematics, pose_jacobian, twist_jacobian
+from hil.platformconfig import ActuatorConfig, PayloadConfig, PlatformSections
 from hil.rotation import angular_velocity, rotation_derivatives
 
 Array = npt.NDArray[np.float64]
@@ -38,7 +38,7 @@ class MassModel:
     gravity_m_s2: float
 
     @classmethod
-    def from_config(cls, config: Config, platform_radius_m: float | None = None) -> MassModel:
+    def from_config(cls, config: PlatformSections, platform_radius_m: float | None = None) -> MassModel:
         return cls.from_sections(
             config.payload, config.actuator, platform_radius_m or config.geometry.platform_radius_m
         )

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from hil.config import ActuatorConfig
 from hil.geometry import Platform
 from hil.kinematics import pose_jacobian
+from hil.platformconfig import ActuatorConfig
 from trajectories.limits import PlannerConfig
 
 Array = npt.NDArray[np.float64]

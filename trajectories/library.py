@@ -16,7 +16,8 @@ from hil.errors import InputError
 from hil.geometry import Platform
 from trajectories.planner import plan_sequence
 from trajectories.sequence import SequenceFile, load_sequence, parse_sequence
-from trajectories.spiral import SpiralParams, build_spiral
+from trajectories.shapes import SpiralParams
+from trajectories.spiral import build_spiral
 from trajectories.trajectory import PoseTrajectory
 
 SEQUENCES = ("test1", "test1-fit", "test2")

@@ -16,42 +16,18 @@ the default here is big enough to see and stays inside the workspace.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import ClassVar
 
 import numpy as np
 import numpy.typing as npt
 
-from hil.configbase import finite, positive
 from hil.geometry import Platform
 from trajectories.limits import PlannerConfig
 from trajectories.planner import DOFS, check_rate, finite_vector, plan_move
+from trajectories.shapes import SpiralParams
 from trajectories.tracking import Tracker
 from trajectories.trajectory import Piece, PoseTrajectory, Segment, State, concatenate, state_at
 
 Array = npt.NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class SpiralParams:
-    """The ``[spiral]`` config section: the named trajectory ``spiral``'s shape.
-
-    Whether a given shape fits the workspace is the pre-flight's to say (``check spiral``).
-    """
-
-    SECTION: ClassVar[str] = "spiral"
-    radius_m: float = 0.040
-    rise_m: float = 0.030
-    turns: float = 3.0
-    tilt_deg: float = 6.0
-    yaw_deg: float = 10.0
-    duration_s: float = 20.0
-
-    def __post_init__(self) -> None:
-        for key in ("radius_m", "rise_m", "tilt_deg", "yaw_deg"):
-            finite(self, key)
-        positive(self, "turns")
-        positive(self, "duration_s")
 
 
 def smoothstep7(tau: float) -> tuple[float, float, float]:

@@ -11,6 +11,7 @@ The 402 state machine is walked afterwards by the cycle's own PDOs (see
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import struct
 import threading
 import time
@@ -44,12 +45,7 @@ def leg_plan(config: Config, leg: int, period_s: float) -> LegPlan:
     """The inputs of leg ``leg``'s (0-based) plan, from the config."""
     c, act, pwm = config.can, config.actuator, config.pwm
     entry = c.drive[leg] if c.drive else None
-    extra = {} if entry is None else {
-        "homing": entry.homing, "homing_method": entry.homing_method,
-        "home_stroke_m": entry.home_stroke_m, "homing_speed_switch_m_s": entry.homing_speed_switch_m_s,
-        "homing_speed_zero_m_s": entry.homing_speed_zero_m_s,
-        "homing_acceleration_m_s2": entry.homing_acceleration_m_s2}
-    return LegPlan(
+    plan = LegPlan(
         node=c.node_ids[leg], units=c.units_of(leg), period_s=period_s, stroke_m=act.stroke_m,
         master_id=c.master_node_id,
         heartbeat_ms=max(1, round(1000 * c.heartbeat_period_s)),
@@ -59,7 +55,14 @@ def leg_plan(config: Config, leg: int, period_s: float) -> LegPlan:
         rpdo_timeout_ms=rpdo_timeout_ms(config, period_s),
         quick_stop_deceleration_m_s2=c.quick_stop_deceleration_m_s2,
         pulse_min_us=round(pwm.min_pulse_us), pulse_max_us=round(pwm.max_pulse_us),
-        lead_m=act.lead_m, **extra)
+        lead_m=act.lead_m)
+    if entry is None:
+        return plan
+    return dataclasses.replace(
+        plan, homing=entry.homing, homing_method=entry.homing_method,
+        home_stroke_m=entry.home_stroke_m, homing_speed_switch_m_s=entry.homing_speed_switch_m_s,
+        homing_speed_zero_m_s=entry.homing_speed_zero_m_s,
+        homing_acceleration_m_s2=entry.homing_acceleration_m_s2)
 
 
 def rpdo_timeout_ms(config: Config, period_s: float) -> int:

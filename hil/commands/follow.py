@@ -24,9 +24,8 @@ from hil.commands.runcommon import (
     tick_rate,
 )
 from hil.errors import InputError
-from hil.mavlink.config import CUEING_MODES, MavlinkConfig
+from hil.mavlink.config import CUEING_MODES, MavlinkConfig, resolve
 from hil.mavlink.cue import MotionCue
-from hil.mavlink.cueprofile import resolve
 from hil.mavlink.feed import MavlinkFeed, parse_connection, parse_source
 from hil.mavlink.frames import VehicleSample
 from hil.mavlink.live import LiveMotion

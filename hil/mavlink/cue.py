@@ -24,8 +24,8 @@ import numpy as np
 
 from hil.geometry import Platform
 from hil.mavlink.attitude import workspace_reach
-from hil.mavlink.config import CueingConfig, MavlinkConfig
-from hil.mavlink.cueprofile import CueProfile, ProfiledCue, resolve
+from hil.mavlink.config import CueingConfig, CueProfile, MavlinkConfig, resolve
+from hil.mavlink.cueprofile import ProfiledCue
 from hil.mavlink.fade import Fade
 from hil.mavlink.frames import VehicleSample
 from hil.mavlink.washout import Array, CueOutput

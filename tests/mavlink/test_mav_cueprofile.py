@@ -35,9 +35,19 @@ from hil.mavlink.attitude import (
     soft_limit_tilt,
     workspace_reach,
 )
-from hil.mavlink.config import AXES, CueingConfig, CueingParams, MavlinkConfig, RollAxis
+from hil.mavlink.config import (
+    AXES,
+    BUILTIN,
+    BUILTIN_TOML,
+    CueingConfig,
+    CueingParams,
+    MavlinkConfig,
+    RollAxis,
+    preset_names,
+    resolve,
+)
 from hil.mavlink.cue import MotionCue
-from hil.mavlink.cueprofile import BUILTIN, BUILTIN_TOML, ProfiledCue, preset_names, resolve
+from hil.mavlink.cueprofile import ProfiledCue
 from hil.mavlink.fade import Fade
 from hil.mavlink.frames import G0_M_S2, VehicleSample
 from hil.mavlink.sender import SyntheticFlight

@@ -10,7 +10,8 @@ from hil.errors import InputError, WorkspaceError
 from hil.geometry import Platform
 from trajectories.library import NAMES, build
 from trajectories.preflight import check, require_ok
-from trajectories.spiral import SpiralParams, reference, reference_many, smoothstep7
+from trajectories.shapes import SpiralParams
+from trajectories.spiral import reference, reference_many, smoothstep7
 
 RATE = 50.0
 
