@@ -251,7 +251,7 @@ class Runner:
                 except TimeoutError:
                     pass
                 self.backend.write(hold)
-                fb = self.backend.read()
+                fb = self.backend.read(hold.t_s)
                 held += 1
         if held:
             self.events.append(f"planned for {self.clock.now() - t0:.2f} s after enable, "
@@ -365,7 +365,7 @@ class Runner:
                 sent_late = max(0.0, self.clock.now() - tick.deadline_s)
                 sent_lateness.add(sent_late)
                 self.backend.write(sp)
-                fb = self.backend.read()
+                fb = self.backend.read(sp.t_s)
                 meas = self._measured_pose(fb, meas_guess)
                 if meas is not None:
                     meas_guess = meas

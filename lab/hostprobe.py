@@ -25,6 +25,8 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from hil import realtime
+
 _SLEEP_S = 0.001
 MAX_STALLS = 10_000
 
@@ -71,8 +73,6 @@ class Probe:
     """
 
     def __init__(self, out: Path, rt_priority: int = 60, threshold_ms: float = 5.0) -> None:
-        from hil import realtime
-
         self.out = out
         rt = ["--rt-priority", str(rt_priority)] if rt_priority and realtime.problem() is None else []
         self._argv = [sys.executable, "-m", "lab.hostprobe", str(out),
@@ -119,8 +119,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--cpu", type=int, default=None,
                    help="probe this CPU only (default: one pinned child process per CPU, merged)")
     args = p.parse_args(argv)
-    from hil import realtime
-
     stop = [False]
 
     def on_signal(signum: int, frame: FrameType | None) -> None:

@@ -13,11 +13,10 @@ optional dependency it defers (``HEAVY``), and closes no cycle: a local import k
 only to dodge one is a finding.
 
 The product's tests import no lab module either: the lab's own tests are in
-tests/lab/. The tree is not there yet (the structure step splits the config and
-takes out the imports that dodge cycles), so the findings of today are listed in
-``scripts/layers-baseline.txt``: ``make lint`` fails on any finding that is not in
-it (a new upward import, a new cycle, an unexplained local import) and on any line
-of it that no longer occurs (the baseline only shrinks). Findings name modules, not
+tests/lab/. ``scripts/layers-baseline.txt`` lists findings the tree is allowed to keep
+(none today): ``make lint`` fails on any finding that is not in it (a new upward
+import, a new cycle, an unexplained local import) and on any line of it that no
+longer occurs (the baseline only shrinks). Findings name modules, not
 line numbers, so unrelated edits do not disturb them. Only the source is parsed; nothing is imported.
 """
 

@@ -14,14 +14,13 @@ display), ``snapshot_dir`` (str: PNG pictures at enable and disable),
 from __future__ import annotations
 
 import logging
-import math
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from hil.backends.base import Backend, BackendOptions, Feedback, Setpoint
+from hil.backends.base import Backend, BackendOptions, Feedback, Setpoint, State
 from hil.config import Config
 from hil.errors import BackendError
 from hil.geometry import Platform
@@ -69,7 +68,6 @@ class SimBackend(Backend):
             raise BackendError(f"sim option rate_hz={rate!r}: must be a number > 0 (Hz)") from None
         self.twin: Twin | None = None
         self.shaper: CommandShaper | None = None
-        self._enabled = False
         self._offset_s: float | None = None  # command time minus physics time
         self._wall_s = 0.0
         self._reads = 0
@@ -82,9 +80,7 @@ class SimBackend(Backend):
 
     # -- lifecycle --------------------------------------------------------------
 
-    def connect(self) -> None:
-        if self.twin is not None:
-            return
+    def _connect(self) -> None:
         try:
             self.twin = Twin(self.config, self.platform, physics_hz=self.physics_hz, gui=self.gui)
         except BackendError:
@@ -97,26 +93,20 @@ class SimBackend(Backend):
             raise BackendError("sim: not connected")
         return self.twin
 
-    def enable(self) -> Feedback:
+    def _enable(self) -> Feedback:
         twin = self._need_twin()
         # The actuators hold where they are; the shaper starts there at rest.
         here = twin.strokes_m()
         twin.set_targets(here)
         self.shaper = CommandShaper(self.period_s, self.config.sim.interpolation, here)
         self._offset_s = None
-        self._enabled = True
         self._snapshot("start")
-        return self.read()
+        return self._read(twin.time_s)
 
-    def write(self, setpoint: Setpoint) -> None:
+    def _write(self, setpoint: Setpoint) -> None:
         twin = self._need_twin()
-        if not self._enabled or self.shaper is None:
-            raise BackendError("sim: write before enable")
+        assert self.shaper is not None  # made by _enable
         stroke = np.asarray(setpoint.stroke_m, dtype=np.float64)
-        if stroke.shape != (6,) or not np.isfinite(stroke).all():
-            raise BackendError(f"sim: setpoint needs six finite strokes, got {setpoint.stroke_m!r}")
-        if not math.isfinite(setpoint.t_s):
-            raise BackendError(f"sim: setpoint time {setpoint.t_s!r} is not finite")
         if self._offset_s is None:
             self._offset_s = setpoint.t_s - twin.time_s
         self.shaper.add(setpoint.t_s, stroke)
@@ -125,7 +115,9 @@ class SimBackend(Backend):
         twin.advance_to(setpoint.t_s - offset, lambda t: shaper.evaluate(t + offset), exact=True)
         self._wall_s += time.perf_counter() - t0
 
-    def read(self) -> Feedback:
+    def _read(self, t_s: float) -> Feedback:
+        # Stamped with the physics time the twin reached (the last setpoint's, less at most
+        # a physics step when the rates do not divide), not with the tick's.
         twin = self._need_twin()
         strokes = twin.strokes_m()
         forces = twin.forces_n()
@@ -168,18 +160,15 @@ class SimBackend(Backend):
             },
         )
 
-    def disable(self) -> None:
-        if self.twin is None or not self._enabled:
-            self._enabled = False
+    def _disable(self, was: State) -> None:
+        if self.twin is None or was is not State.ENABLED:
             return
         # Lead screws are self-locking: the legs stay where they are.
         self.twin.set_targets(self.twin.strokes_m())
         self._snapshot("end")
-        self._enabled = False
 
-    def close(self) -> None:
+    def _close(self) -> None:
         twin, self.twin = self.twin, None
-        self._enabled = False
         if twin is not None:
             self._final = self._summary_of(twin)
             twin.close()

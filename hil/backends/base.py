@@ -1,12 +1,17 @@
-"""Types of the backend seam: what goes down (Setpoint) and what comes up (Feedback)."""
+"""The backend seam: what goes down (Setpoint), what comes up (Feedback), and the base class
+that owns every backend's lifecycle."""
 
 from __future__ import annotations
 
 import abc
+import enum
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Any
+
+from hil.errors import BackendError, DriveFault
 
 
 @dataclass(frozen=True)
@@ -42,35 +47,149 @@ class BackendOptions(dict[str, Any]):
         return None if v is None else str(v)
 
 
+class State(enum.Enum):
+    """Where a backend is in its life. The base class alone moves it (and a backend's
+    fault handling, by :meth:`Backend._faulted`)."""
+
+    CLOSED = "closed"
+    CONNECTING = "connecting"
+    CONNECTED = "connected"
+    ENABLING = "enabling"  # from here a failure may leave some actuators powered
+    ENABLED = "enabled"
+    FAULTED = "faulted"  # a drive fault stopped the actuators; disable and close remain
+    DISABLED = "disabled"
+
+
+# The states a disable has work to do in: the actuators may be powered (or, for a bus,
+# the drives started).
+_POWERED = (State.CONNECTED, State.ENABLING, State.ENABLED, State.FAULTED)
+_READABLE = (State.CONNECTED, State.ENABLING, State.ENABLED, State.FAULTED, State.DISABLED)
+
+
 class Backend(abc.ABC):
-    """Everything below the scheduler. ``close`` is safe to call twice."""
+    """Everything below the scheduler, as a template (python-can's ``BusABC``, ros2_control's
+    hardware interface): this class owns the lifecycle
+
+        CLOSED → connect → CONNECTED → enable → ENABLED → write/read per tick
+               → disable → DISABLED → close → CLOSED
+
+    with the checks that go with it: each call in the wrong state is refused, naming the
+    state; a setpoint without ``legs`` finite strokes at a finite time is refused before
+    any backend sees it; a failed connect releases what it opened; a ``DriveFault`` from a
+    write leaves the backend FAULTED (disable and close still work); ``close`` is safe
+    twice. Backends fill in ``_connect``, ``_enable``, ``_write``, ``_read``,
+    ``_disable`` and ``_close``.
+    """
 
     name: str = "?"
+    legs: int = 6
+    _state: State = State.CLOSED
 
-    @abc.abstractmethod
+    @property
+    def state(self) -> State:
+        return self._state
+
+    def _refuse(self, what: str) -> BackendError:
+        return BackendError(f"{self.name}: {what} in state {self._state.value}")
+
+    # -- the lifecycle (not overridden) ---------------------------------------------------------
     def connect(self) -> None:
         """Open the transport / world; nothing moves."""
+        if self._state is not State.CLOSED:
+            raise self._refuse("connect")
+        self._state = State.CONNECTING
+        try:
+            self._connect()
+        except BaseException:
+            try:
+                self._close()
+            finally:
+                self._state = State.CLOSED
+            raise
+        self._state = State.CONNECTED
 
-    @abc.abstractmethod
     def enable(self) -> Feedback:
         """Power the actuators holding their present positions; return where they are."""
+        if self._state is not State.CONNECTED:
+            raise self._refuse("enable")
+        self._state = State.ENABLING
+        fb = self._enable()  # raising, it leaves ENABLING (or FAULTED): disable walks down
+        self._state = State.ENABLED
+        return fb
 
-    @abc.abstractmethod
     def write(self, setpoint: Setpoint) -> None:
         """Send one tick's setpoints (already through the workspace guard)."""
+        if self._state is not State.ENABLED:
+            raise self._refuse("write")
+        strokes = setpoint.stroke_m
+        if len(strokes) != self.legs or not all(math.isfinite(v) for v in strokes):
+            raise BackendError(f"{self.name}: a setpoint needs {self.legs} finite strokes, "
+                               f"got {strokes!r}")
+        if not math.isfinite(setpoint.t_s):
+            raise BackendError(f"{self.name}: setpoint time {setpoint.t_s!r} is not finite")
+        try:
+            self._write(setpoint)
+        except DriveFault:
+            self._state = State.FAULTED
+            raise
 
-    @abc.abstractmethod
-    def read(self) -> Feedback:
-        """Measured state after the last write."""
+    def read(self, t_s: float) -> Feedback:
+        """Measured state after the last write, for the tick of time ``t_s`` (the scheduler's
+        clock: the last setpoint's)."""
+        if self._state not in _READABLE:
+            raise self._refuse("read")
+        return self._read(t_s)
 
-    @abc.abstractmethod
     def disable(self) -> None:
-        """Stop and de-energize; positions are held by the mechanics."""
+        """Stop and de-energize; positions are held by the mechanics. Nothing to do unless
+        connected."""
+        if self._state not in _POWERED:
+            return
+        was = self._state
+        try:
+            self._disable(was)
+        finally:
+            self._state = State.DISABLED
+
+    def close(self) -> None:
+        """Release everything; safe to call twice."""
+        if self._state is State.CLOSED:
+            return
+        try:
+            self._close()
+        finally:
+            self._state = State.CLOSED
+
+    def _faulted(self) -> None:
+        """For a backend that stops on a fault of its own (a quick stop at enable)."""
+        if self._state is not State.CLOSED:
+            self._state = State.FAULTED
+
+    # -- what a backend fills in ----------------------------------------------------------------
+    @abc.abstractmethod
+    def _connect(self) -> None:
+        """Open; on an exception the base calls ``_close`` (release what was opened)."""
 
     @abc.abstractmethod
-    def close(self) -> None:
-        """Release everything; idempotent."""
+    def _enable(self) -> Feedback: ...
 
+    @abc.abstractmethod
+    def _write(self, setpoint: Setpoint) -> None:
+        """``setpoint`` has ``legs`` finite strokes at a finite time. A drive fault raises
+        ``DriveFault`` (the base marks the backend FAULTED)."""
+
+    @abc.abstractmethod
+    def _read(self, t_s: float) -> Feedback: ...
+
+    @abc.abstractmethod
+    def _disable(self, was: State) -> None:
+        """Called once per connection, in CONNECTED, ENABLING, ENABLED or FAULTED (``was``)."""
+
+    @abc.abstractmethod
+    def _close(self) -> None:
+        """Release everything, whatever state; also after a failed ``_connect``."""
+
+    # -- reporting --------------------------------------------------------------------------------
     def summary(self) -> dict[str, Any]:
         """Backend-specific figures for summary.json (bus load, saturation...)."""
         return {}

@@ -9,9 +9,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from hil.backends.base import Backend, BackendOptions, Feedback, Setpoint
+from hil.backends.base import Backend, BackendOptions, Feedback, Setpoint, State
 from hil.config import Config
-from hil.errors import BackendError
 from hil.geometry import Platform
 
 
@@ -27,20 +26,14 @@ class MirrorBackend(Backend):
         self._x = [float(v) for v in start] if start is not None else [0.0] * 6
         self._target = list(self._x)
         self._t = 0.0
-        self._state = "closed"
         self._writes = 0
 
-    def connect(self) -> None:
-        if self._state != "closed":
-            raise BackendError(f"mirror: connect in state {self._state}")
-        self._state = "connected"
+    def _connect(self) -> None:
+        pass
 
-    def enable(self) -> Feedback:
-        if self._state != "connected":
-            raise BackendError(f"mirror: enable in state {self._state}")
-        self._state = "enabled"
+    def _enable(self) -> Feedback:
         self._target = list(self._x)
-        return self._feedback()
+        return self._feedback(State.ENABLED)
 
     def _advance(self, t_s: float) -> None:
         """Integrate ẋ = clamp((target − x)/τ, ±vmax) exactly from the last time to ``t_s``.
@@ -72,27 +65,25 @@ class MirrorBackend(Backend):
             self._x[i] = min(self._stroke, max(0.0, x))
         self._t = t_s
 
-    def write(self, setpoint: Setpoint) -> None:
-        if self._state != "enabled":
-            raise BackendError(f"mirror: write in state {self._state}")
+    def _write(self, setpoint: Setpoint) -> None:
         # The previous target acted until now; the new one acts from now on.
         self._advance(setpoint.t_s)
         self._target = list(setpoint.stroke_m)
         self._writes += 1
 
-    def read(self) -> Feedback:
-        return self._feedback()
+    def _read(self, t_s: float) -> Feedback:
+        # The legs as of the last write: what the next target does after it is the next
+        # write's to integrate.
+        return self._feedback(self.state)
 
-    def _feedback(self) -> Feedback:
-        return Feedback(self._t, tuple(self._x), None, None, ("enabled",) * 6
-                        if self._state == "enabled" else (self._state,) * 6)
+    def _feedback(self, state: State) -> Feedback:
+        return Feedback(self._t, tuple(self._x), None, None, (state.value,) * 6)
 
-    def disable(self) -> None:
-        if self._state == "enabled":
-            self._state = "connected"
+    def _disable(self, was: State) -> None:
+        pass
 
-    def close(self) -> None:
-        self._state = "closed"
+    def _close(self) -> None:
+        pass
 
     def latency_s(self, period_s: float) -> float:
         return period_s + self._tau

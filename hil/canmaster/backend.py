@@ -34,7 +34,7 @@ import can
 import canopen
 import numpy as np
 
-from hil.backends.base import Backend, BackendOptions, Feedback, Setpoint
+from hil.backends.base import Backend, BackendOptions, Feedback, Setpoint, State
 from hil.canmaster import bringup, busload, frames, power
 from hil.canmaster import objects as od
 from hil.canmaster.bus import (
@@ -135,13 +135,13 @@ class CanBackend(Backend):
         rate = options.get("rate_hz")
         self._rate_hint: float | None = float(rate) if rate is not None else None
         self.ids = list(self.cfg.node_ids)
+        self.legs = len(self.ids)
         self.network: MasterNetwork | None = None
         self.cycle: Cycle | None = None
         self.local: LocalDrives | None = None  # the drives, when they are in-process
         self._heartbeat: MasterHeartbeat | None = None
         self._switch_interval: float | None = None
         self._log: TrafficLog | None = None
-        self._state = "closed"
         self._enable_counts: dict[int, int] = {}
         self._sent: dict[int, int] = {}
         self._ramping = False
@@ -178,7 +178,7 @@ class CanBackend(Backend):
     def latency_s(self, period_s: float) -> float:
         """See :func:`hil.canmaster.localdrives.latency_s`; external drives are taken to
         move the lead-screw model's servo."""
-        if self._state == "closed" and self._rate_hint is None:
+        if self.state is State.CLOSED and self._rate_hint is None:
             self._rate_hint = 1.0 / period_s  # the run loop asks before connect: its rate
         if self.cfg.drive_lag_s is not None:
             return period_s + float(self.cfg.drive_lag_s)  # the user's drives, as measured
@@ -190,9 +190,7 @@ class CanBackend(Backend):
                               heartbeat_period_s=self.cfg.heartbeat_period_s, limit=self.cfg.max_bus_load)
 
     # -- lifecycle ----------------------------------------------------------------------------
-    def connect(self) -> None:
-        if self._state != "closed":
-            raise BackendError(f"can: connect in state {self._state}")
+    def _connect(self) -> None:
         b = self.budget()
         # The software bench measures the master beyond what a real bus could carry (the
         # virtual bus has no bit rate); it says so in its figures.
@@ -206,28 +204,23 @@ class CanBackend(Backend):
                              f"({1000 * self.cfg.following_error_window_m:g} mm, "
                              "[can] following_error_window_m)")
         t0 = time.monotonic()
-        self._state = "connecting"
-        try:
-            self._open()
-            assert self.network is not None and self.cycle is not None
-            bringup.wait_for_bootup(self.network, self.cycle, self.cfg.bootup_timeout_s)
-            if self.lockstep:
-                # A drive samples its position in its own cycle: give the in-process ones one
-                # tick of time since boot-up (real ones have been running), or 0x6064 is stale.
-                self.cycle.wait_for(lambda: False, self.period_s)
-            note = bitrate_note(self.settings)
-            if note:
-                self._warnings.append(note)
-            self._configure_all()
-            bringup.start_nodes(self.network, self.cycle,
-                                max(1.0, 3 * self.cfg.heartbeat_period_s + self.cfg.sdo_timeout_s))
-            self.cycle.watch_heartbeat_state = True
-            self.network.after_send = None  # from here on the cycle steps the drives itself
-        except BaseException:
-            self.close()
-            raise
+        # On any exception the base class closes what was opened.
+        self._open()
+        assert self.network is not None and self.cycle is not None
+        bringup.wait_for_bootup(self.network, self.cycle, self.cfg.bootup_timeout_s)
+        if self.lockstep:
+            # A drive samples its position in its own cycle: give the in-process ones one
+            # tick of time since boot-up (real ones have been running), or 0x6064 is stale.
+            self.cycle.wait_for(lambda: False, self.period_s)
+        note = bitrate_note(self.settings)
+        if note:
+            self._warnings.append(note)
+        self._configure_all()
+        bringup.start_nodes(self.network, self.cycle,
+                            max(1.0, 3 * self.cfg.heartbeat_period_s + self.cfg.sdo_timeout_s))
+        self.cycle.watch_heartbeat_state = True
+        self.network.after_send = None  # from here on the cycle steps the drives itself
         self._bringup_s = time.monotonic() - t0
-        self._state = "connected"
 
     def _configure_all(self) -> None:
         """Identity, then each drive's plan; targets at the actual positions, checked."""
@@ -365,7 +358,7 @@ class CanBackend(Backend):
     # -- enable ---------------------------------------------------------------------------------
     def _need_cycle(self) -> Cycle:
         if self.cycle is None:
-            raise BackendError(f"can: not connected (state {self._state})")
+            raise BackendError(f"can: not connected (state {self.state.value})")
         return self.cycle
 
     def _pacer(self) -> power.Pace:
@@ -382,12 +375,9 @@ class CanBackend(Backend):
                     time.sleep(left)
         return pace
 
-    def enable(self) -> Feedback:
+    def _enable(self) -> Feedback:
         cycle = self._need_cycle()
-        if self._state != "connected":
-            raise BackendError(f"can: enable in state {self._state}")
         pace = self._pacer()
-        self._state = "enabling"  # from here a failure leaves some drives enabled: disable walks them down
         try:
             power.walk_to_enabled(cycle, self.ids, [self._enable_counts[n] for n in self.ids],
                                   pace, self._events, self._fit, self.cfg.state_timeout_s,
@@ -403,7 +393,6 @@ class CanBackend(Backend):
                                f"({fault.meaning})") from None
         self._sent = dict(zip(self.ids, held, strict=True))
         self._ramping = True
-        self._state = "enabled"
         self._receive_in_cycle(True)
         self._twin_snapshot("start")
         # The legs are held still here: a node that missed the hold's last SYNC is where its
@@ -464,13 +453,8 @@ class CanBackend(Backend):
             self.local.snapshot(tag)
 
     # -- the run ---------------------------------------------------------------------------------
-    def write(self, setpoint: Setpoint) -> None:
+    def _write(self, setpoint: Setpoint) -> None:
         cycle = self._need_cycle()
-        if self._state != "enabled":
-            raise BackendError(f"can: write in state {self._state}")
-        if len(setpoint.stroke_m) != len(self.ids) or not all(math.isfinite(v) for v in setpoint.stroke_m):
-            raise BackendError(f"can: setpoint needs {len(self.ids)} finite strokes, "
-                               f"got {setpoint.stroke_m!r}")
         wanted = [self._units[n].counts(v) for n, v in zip(self.ids, setpoint.stroke_m, strict=True)]
         targets = self._ramp(wanted)
         self._t_s = setpoint.t_s
@@ -506,8 +490,8 @@ class CanBackend(Backend):
             self._ramping = False
         return out
 
-    def read(self) -> Feedback:
-        return self._feedback(self._t_s)
+    def _read(self, t_s: float) -> Feedback:
+        return self._feedback(t_s)
 
     def _feedback(self, t_s: float, *, held: bool = False) -> Feedback:
         cycle = self._need_cycle()
@@ -534,7 +518,7 @@ class CanBackend(Backend):
                 self.cycle.quick_stop()
             except (can.CanError, BackendError) as exc:
                 self._events.append(f"quick stop could not be sent: {exc}")
-        self._state = "faulted"
+        self._faulted()
 
     # -- shutdown --------------------------------------------------------------------------------
     def _receive_in_cycle(self, on: bool) -> None:
@@ -554,13 +538,13 @@ class CanBackend(Backend):
             cycle.pump = None
             net.start_notifier()
 
-    def disable(self) -> None:
+    def _disable(self, was: State) -> None:
         cycle = self.cycle
-        if cycle is None or self._state not in ("enabling", "enabled", "faulted", "connected"):
+        if cycle is None:
             return
         self._receive_in_cycle(False)
         try:
-            if self._state in ("enabling", "enabled", "faulted"):
+            if was is not State.CONNECTED:
                 power.walk_to_disabled(cycle, self.ids, cycle.hold_targets(), self._pacer())
             assert self.network is not None
             if self.lockstep:
@@ -573,13 +557,9 @@ class CanBackend(Backend):
         except (can.CanError, BackendError) as exc:
             self._events.append(f"disable incomplete: {exc}")
             raise BackendError(f"can: disable: {exc}") from None
-        finally:
-            self._state = "disabled"
         self._twin_snapshot("end")  # the drives are down: the legs stay where they are
 
-    def close(self) -> None:
-        if self._state == "closed" and self.network is None:
-            return
+    def _close(self) -> None:
         if self._heartbeat is not None:
             self._heartbeat.stop()
         if self.local is not None:
@@ -595,7 +575,6 @@ class CanBackend(Backend):
         if self._switch_interval is not None:
             sys.setswitchinterval(self._switch_interval)
             self._switch_interval = None
-        self._state = "closed"
 
     # -- reporting -------------------------------------------------------------------------------
     def _summary_now(self) -> dict[str, Any]:

@@ -151,7 +151,7 @@ def record(cycles: int = CYCLES, rate_hz: float = RATE_HZ) -> Recording:
                 stroke = tuple(lengths[i] - home[i] for i in range(6))
                 b.write(Setpoint(t, stroke, (0.0,) * 6, tuple(pulses_us(list(stroke), config.pwm,
                                                                         config.actuator))))
-                b.read()
+                b.read(t)
             _scripted_tail(b, rec, config)
         finally:
             b.close()

@@ -36,9 +36,9 @@ def _env() -> dict[str, str]:
 
 def drives(out_json: str, seconds: float) -> int:
     """Six virtual drives; at the end their states, codes and positions, with times."""
-    import can
+    import can  # lazy: python-can, only in the drives' process (not kill's)
 
-    from firmware_proto import DriveGroup
+    from firmware_proto import DriveGroup  # lazy: drive-core, only in the drives' process
 
     bus = can.Bus(interface="udp_multicast", channel=GROUP)
     group = DriveGroup(bus)

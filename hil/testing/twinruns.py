@@ -80,7 +80,7 @@ def drive(
             lengths = ik_one(platform, [float(v) for v in pose_fn(t)])
             stroke = tuple(lengths[i] - float(home[i]) for i in range(6))
             backend.write(Setpoint(t, stroke, (0.0,) * 6, (0.0,) * 6))
-            fbs.append(backend.read())
+            fbs.append(backend.read(t))
             goals.append(backend.twin.goals_m())
         latency = backend.shaper.latency_s
         summary = backend.summary()

@@ -11,6 +11,7 @@ from hil.backends import create_backend
 from hil.clock import SteppedClock, WallClock
 from hil.config import Config
 from hil.geometry import Platform
+from hil.kinematics import forward_kinematics_result, ik_one
 from hil.motion import PlannedMotion, plan_run
 from hil.runloop import Runner
 from hil.scheduler import Scheduler
@@ -93,8 +94,6 @@ def highest_clean_rate(config: Config, platform: Platform, seconds: float,
 
 def drift(config: Config, platform: Platform, ticks: int = 3000, rate: float = 500.0) -> dict[str, Any]:
     """The paper's ``work; sleep(1/f)`` against absolute deadlines, the same work per tick."""
-    from hil.kinematics import forward_kinematics_result, ik_one
-
     def work() -> None:
         legs = ik_one(platform, [0.01, 0.0, 0.1, 0.05, 0.02, 0.1])
         forward_kinematics_result(platform, legs, platform.neutral_pose)

@@ -23,8 +23,8 @@ Measures, never asserts.
 - each place of the drives once at 480 Hz (the bus's limit at 1 Mbit/s), clean or not, and
   there cProfile of the master (every thread) and of the drives' process
   (:mod:`lab.bench.canmaster_external`);
-- before / after: the baseline (:data:`lab.bench.canmaster_external.BASELINE` undone) at this code's
-  highest clean rate, beside this code's run there;
+- before / after: the baseline (:data:`lab.bench.canmaster_baseline.BASELINE` undone) at this
+  code's highest clean rate, beside this code's run there;
 - the highest rate at which a 10 s run ends with no stop, in-process, under the first
   wave's rule (``tpdo_miss_cycles = 1``) and the ride-through default;
 - lockstep speed, and the worst-case bus load table (computed: :mod:`hil.canmaster.busload`).
@@ -33,152 +33,48 @@ Measures, never asserts.
 from __future__ import annotations
 
 import contextlib
-import math
-import threading
 import time
 import uuid
 from collections.abc import Callable
 from typing import Any
 
-from hil.backends.base import BackendOptions, Setpoint
+from hil.backends.base import BackendOptions
 from hil.canmaster import busload
 from hil.canmaster.backend import CanBackend
-from hil.clock import WallClock
 from hil.config import Config
 from hil.errors import StewartError
 from hil.geometry import Platform
-from hil.scheduler import Scheduler
+from lab.bench import canmaster_external as benchext
+from lab.bench.canmaster_baseline import BASELINE, baseline_drives, baseline_master
+from lab.bench.canmaster_measure import CLEAN_SECONDS, measure, setpoint
+
+# The section's figures are named and ranked as one run measures them.
+from lab.bench.canmaster_measure import SPLIT_KEYS as SPLIT_KEYS
+from lab.bench.canmaster_measure import percentile as percentile
 
 RATES_HZ = (100.0, 200.0, 300.0, 400.0, 450.0, 480.0, 500.0, 600.0, 700.0, 1000.0)
 NO_STOP_RATES_HZ = (100.0, 200.0, 300.0, 400.0, 500.0, 700.0, 1000.0)
-CLEAN_SECONDS = 10.0
 SPLIT_RATE_HZ = 200.0  # the tick split is also reported here, beside the highest clean rate
 # At 1 Mbit/s the bus allows 484.6 Hz within 70 %: each place of the drives is also run (once)
 # here, clean or not, and the external drives are profiled here.
 BUS_LIMIT_RATE_HZ = 480.0
 _BITRATES = (125_000, 250_000, 500_000, 1_000_000)
 _TABLE_RATES = (50.0, 100.0, 250.0, 480.0, 500.0, 1000.0)
-SPLIT_KEYS = ("send", "wait", "answer", "handover", "bookkeeping", "decode", "tick")
-
-
-def setpoint(t: float, base: float = 0.05) -> Setpoint:
-    x = base + 0.005 * math.sin(2 * math.pi * 0.5 * t)
-    return Setpoint(t, (x,) * 6, (0.0,) * 6, (1500.0,) * 6)
-
-
-def thread_cpu_s(threads: list[threading.Thread]) -> float:
-    total = 0.0
-    for th in threads:
-        if th.ident is None or not th.is_alive():
-            continue
-        with contextlib.suppress(OSError, AttributeError):  # the thread ended meanwhile
-            total += time.clock_gettime(time.pthread_getcpuclockid(th.ident))
-    return total
-
-
-def master_threads(b: CanBackend) -> list[threading.Thread]:
-    """The master's threads besides the caller's: canopen's receiver, the heartbeat."""
-    names = ("Notifier for bus", "can-master-heartbeat")
-    return [th for th in threading.enumerate() if th.name.startswith(names)] if b.network else []
-
-
-def percentile(values: list[float], q: float) -> float | None:
-    """Nearest rank; None for no values."""
-    if not values:
-        return None
-    ordered = sorted(values)
-    return ordered[max(0, math.ceil(q / 100.0 * len(ordered)) - 1)]
-
-
-def split_summary(samples: dict[str, list[float]]) -> dict[str, dict[str, float | None]]:
-    """p50 / p99 (µs) of each part of the tick."""
-    return {f"{k}_us": {"p50": _round(percentile(v, 50)), "p99": _round(percentile(v, 99))}
-            for k, v in samples.items()}
-
-
-def _round(v: float | None) -> float | None:
-    return None if v is None else round(v, 1)
-
-
-def measure(b: CanBackend, rate: float, seconds: float,
-            other_cpu: Callable[[], float] | None = None) -> dict[str, Any]:
-    """Run the enabled backend's cycle for ``seconds`` at ``rate`` on the scheduler, as the
-    run loop does (write, then read, each tick); the tick split and the CPU per tick.
-
-    ``other_cpu``: CPU seconds so far of something outside this process (the drives')."""
-    assert b.cycle is not None
-    cycle = b.cycle
-    marks = cycle.marks
-    sched = Scheduler(WallClock(), rate)
-    samples: dict[str, list[float]] = {k: [] for k in SPLIT_KEYS}
-    receivers = master_threads(b)
-    fault: str | None = None
-    ticks = 0
-    cpu0, rx0 = time.thread_time(), thread_cpu_s(receivers)
-    ext0 = other_cpu() if other_cpu is not None else 0.0
-    now_ns = time.perf_counter_ns
-    n = int(seconds * rate)
-    try:
-        while sched.next_index < n:
-            tick = sched.wait()
-            sp = setpoint(tick.t_s)
-            t_a = now_ns()
-            b.write(sp)
-            b.read()
-            t_b = now_ns()
-            ticks += 1
-            send, wait = marks.sent - marks.sending, marks.answered - marks.sent
-            samples["send"].append(send / 1e3)
-            samples["wait"].append(wait / 1e3)
-            samples["bookkeeping"].append((t_b - t_a - send - wait) / 1e3)
-            samples["decode"].append(marks.decode_ns / 1e3)
-            samples["tick"].append((t_b - t_a) / 1e3)
-            sync_wall, stamps = cycle.answer_stamps()
-            if stamps and math.isfinite(sync_wall):
-                answer_us = 1e6 * (max(stamps) - sync_wall)
-                samples["answer"].append(answer_us)
-                samples["handover"].append(wait / 1e3 - answer_us)
-        # The last tick's work ran past the deadline after it: an overrun too.
-        if ticks and time.perf_counter() > sched.deadline(sched.next_index):
-            sched.overruns += 1
-    except StewartError as exc:
-        fault = str(exc)
-    cpu_main = time.thread_time() - cpu0
-    cpu_rx = thread_cpu_s(receivers) - rx0
-    cpu_ext = (other_cpu() - ext0) if other_cpu is not None else None
-    summary = b.summary()
-    per_tick = 1e6 / ticks if ticks else math.nan
-    out: dict[str, Any] = {
-        "rate_hz": rate, "ticks": ticks, "overruns": sched.overruns, "skipped": sched.skipped,
-        "fault": fault, "clean": fault is None and sched.overruns == 0 and ticks > 0,
-        "within_bus_budget": busload.budget(rate, b.settings.bitrate).ok,
-        "master_cpu_per_tick_us": round((cpu_main + cpu_rx) * per_tick, 1) if ticks else None,
-        "master_receiver_cpu_per_tick_us": round(cpu_rx * per_tick, 1) if ticks else None,
-        "late_max_ms": round(1000.0 * sched.lateness.max_s, 3),
-        "tpdo_missing": summary.get("tpdo_missing"), "tpdo_late": summary.get("tpdo_late"),
-        "tpdo_wait_ran_out_on_time": summary.get("tpdo_wait_ran_out_on_time"),
-        "split": split_summary(samples),
-    }
-    if cpu_ext is not None:
-        out["drives_cpu_per_tick_us"] = round(cpu_ext * per_tick, 1) if ticks else None
-    return out
 
 
 def in_process_run(config: Config, platform: Platform, rate: float,
                    seconds: float = CLEAN_SECONDS, *, baseline: bool = False) -> dict[str, Any]:
     """One run with the six drives in this process, on the virtual bus (``baseline``: as
-    before the changes of :data:`lab.bench.canmaster_external.BASELINE`)."""
-    from lab.bench import canmaster_external as benchext
-
+    before the changes of :data:`lab.bench.canmaster_baseline.BASELINE`)."""
     b = CanBackend(config, platform, BackendOptions({
         "channel": f"bench-{uuid.uuid4().hex[:8]}", "clock": "wall", "rate_hz": rate,
         "beyond_bus_budget": True, "start_stroke_m": [0.05] * 6}))
-    with benchext.baseline_drives() if baseline else contextlib.nullcontext():
+    with baseline_drives() if baseline else contextlib.nullcontext():
         try:
             b.connect()
             b.enable()
             if baseline:
-                benchext.baseline_master(b)
+                baseline_master(b)
             return measure(b, rate, seconds)
         except StewartError as exc:
             return {"rate_hz": rate, "ticks": 0, "overruns": 0, "fault": f"bring-up: {exc}", "clean": False}
@@ -235,7 +131,7 @@ def lockstep_speed(config: Config, platform: Platform, rate: float = 50.0, ticks
         t0 = time.perf_counter()
         for k in range(ticks):
             b.write(setpoint(k / rate))
-            b.read()
+            b.read(k / rate)
         return ticks / (time.perf_counter() - t0)
     finally:
         b.close()
@@ -272,8 +168,6 @@ def before_after(after: dict[str, Any] | None, run_before: Callable[[float], dic
 
 
 def run_bench(config: Config, platform: Platform) -> dict[str, Any]:
-    from lab.bench import canmaster_external as benchext
-
     out: dict[str, Any] = {"clean_run_seconds": CLEAN_SECONDS}
     table = {f"{br // 1000}k": {f"{r:g}Hz": round(100 * busload.budget(r, br).load, 1) for r in _TABLE_RATES}
              for br in _BITRATES}
@@ -284,9 +178,9 @@ def run_bench(config: Config, platform: Platform) -> dict[str, Any]:
     _headline("inprocess", inproc, out)
     out["inprocess_at_480hz"] = (at_rate(inproc["runs"], BUS_LIMIT_RATE_HZ)
                                  or in_process_run(config, platform, BUS_LIMIT_RATE_HZ))
-    # Before / after: the baseline (benchext.BASELINE undone) at this code's highest clean
+    # Before / after: the baseline (BASELINE undone) at this code's highest clean
     # rate, or at the lowest rate tried if none was clean.
-    out["baseline_is"] = list(benchext.BASELINE)
+    out["baseline_is"] = list(BASELINE)
     ab = inproc["highest_clean_rate_hz"] or RATES_HZ[0]
     out["inprocess_before_after"] = before_after(
         at_rate(inproc["runs"], ab), lambda rate: in_process_run(config, platform, rate, baseline=True), ab)

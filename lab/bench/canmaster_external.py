@@ -27,64 +27,22 @@ import sys
 import tempfile
 import threading
 import time
-from collections import deque
-from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
-import can
-
+from hil.backends.base import BackendOptions
+from hil.canmaster import echo
+from hil.canmaster.backend import CanBackend
+from hil.cli import build_parser
+from hil.commands import servos
 from hil.config import Config
+from hil.errors import StewartError
+from hil.geometry import Platform
 from hil.testing import netns
+from lab.bench.canmaster_baseline import baseline_drives, baseline_master
+from lab.bench.canmaster_measure import CLEAN_SECONDS, measure
 
 _TOP = 12  # functions per thread in a profile's summary
-# What --baseline undoes, for a before/after in the same bench run.
-BASELINE = ("the run's answers received by canopen's notifier thread, not by the cycle's own "
-            "(CanBackend._receive_in_cycle)",
-            "the master's receiver not held off over the RPDO + SYNC burst (hil.canmaster.bus rx_gate)",
-            "the drives' process hearing its own frames back from udp_multicast (hil.canmaster.echo)",
-            "each drive's frame looped back to the others before the next goes out (DriveGroup._emit)")
-
-
-def _emit_before(self: Any, out: Iterable[tuple[int, Any]]) -> None:
-    """``firmware_proto.group.DriveGroup._emit`` as it was before it sent a batch first: the
-    baseline's, kept here only to be measured against."""
-    from firmware_proto.group import _MAX_ROUND, to_message
-
-    queue = deque(out)
-    rounds = 0
-    while queue and rounds < _MAX_ROUND:
-        rounds += 1
-        sender, frame = queue.popleft()
-        try:
-            self.bus.send(to_message(frame))
-        except can.CanError:
-            self.send_errors += 1
-        if self.loopback:
-            for n, d in self.drives.items():
-                if n != sender:
-                    queue.extend((n, f) for f in d.receive(frame))
-
-
-@contextlib.contextmanager
-def baseline_drives() -> Iterator[None]:
-    """The drive group with the baseline's ``_emit`` while inside (this process only)."""
-    from firmware_proto.group import DriveGroup
-
-    now = DriveGroup._emit
-    DriveGroup._emit = _emit_before  # type: ignore[method-assign]
-    try:
-        yield
-    finally:
-        DriveGroup._emit = now  # type: ignore[method-assign]
-
-
-def baseline_master(b: Any) -> None:
-    """The baseline's master (enabled): canopen's notifier receives during the run, and
-    hands frames over during the burst too."""
-    assert b.network is not None
-    b._receive_in_cycle(False)
-    b.network.rx_gate = contextlib.nullcontext()
 _FILE_WAIT_S = 20.0  # for the drives' files, written once the master's exit has stopped them
 
 
@@ -101,11 +59,10 @@ def external_run(config: Config, rate: float, seconds: float | None = None, *,
                  profile: bool = False, baseline: bool = False, drives_nice: int = 0) -> dict[str, Any]:
     """One run at ``rate``: master here in a child, drives in theirs, in a fresh namespace.
 
-    ``baseline``: as before the changes of :data:`BASELINE`, for a comparison in the same
+    ``baseline``: as before the changes of
+    :data:`lab.bench.canmaster_baseline.BASELINE`, for a comparison in the same
     run. ``drives_nice``: the drives' process's nice value (the bench leaves both at 0; a
     test beside busy loops raises the drives, as real drives are never held by the PC)."""
-    from lab.bench.canmaster import CLEAN_SECONDS
-
     seconds = CLEAN_SECONDS if seconds is None else seconds
     with tempfile.TemporaryDirectory(prefix="can-bench-") as tmp:
         d = Path(tmp)
@@ -214,12 +171,6 @@ def _peer_pid(peers: Path) -> int | None:
 
 
 def master_main(args: argparse.Namespace) -> int:
-    from hil.backends.base import BackendOptions
-    from hil.canmaster.backend import CanBackend
-    from hil.errors import StewartError
-    from hil.geometry import Platform
-    from lab.bench.canmaster import measure
-
     config: Config = pickle.loads(Path(args.config).read_bytes())
     platform = Platform.from_config(config)
     pid = _peer_pid(Path(args.peers))
@@ -257,11 +208,6 @@ def master_main(args: argparse.Namespace) -> int:
 
 
 def drives_main(args: argparse.Namespace, servos_argv: list[str]) -> int:
-    from hil.canmaster import echo
-    from hil.cli import build_parser
-    from hil.commands import servos
-    from hil.geometry import Platform
-
     config: Config = pickle.loads(Path(args.config).read_bytes())
     ns = build_parser("servos").parse_args(["servos", *servos_argv])
     hook = ThreadProfiles() if args.profile else None

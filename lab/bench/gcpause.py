@@ -12,6 +12,9 @@ import gc
 import time
 from typing import Any
 
+import canopen  # noqa: F401  - loaded as the master loads it
+import ruckig  # noqa: F401
+
 from hil.canmaster.drives import make_plant
 from hil.config import Config
 from hil.geometry import Platform
@@ -29,9 +32,6 @@ def _full_collections_ms() -> list[float]:
 
 
 def run_bench(config: Config, platform: Platform) -> dict[str, Any]:
-    import canopen  # noqa: F401  - loaded as the master loads it
-    import ruckig  # noqa: F401
-
     try:
         plant = make_plant(config, platform, twin=True)
     except Exception:  # no pybullet: the chain without the twin

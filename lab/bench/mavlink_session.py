@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from hil.backends.base import Backend, BackendOptions, Feedback, Setpoint
+from hil.backends.base import Backend, BackendOptions, Feedback, Setpoint, State
 from hil.backends.mirror import MirrorBackend
 from hil.clock import WallClock
 from hil.config import Config
@@ -78,23 +78,23 @@ class TimedBackend(Backend):
         self._feed = feed
         self.writes: list[tuple[int, float]] = []
 
-    def connect(self) -> None:
+    def _connect(self) -> None:
         self.inner.connect()
 
-    def enable(self) -> Feedback:
+    def _enable(self) -> Feedback:
         return self.inner.enable()
 
-    def write(self, setpoint: Setpoint) -> None:
+    def _write(self, setpoint: Setpoint) -> None:
         self.writes.append((len(self._feed.polls) - 1, time.perf_counter()))
         self.inner.write(setpoint)
 
-    def read(self) -> Feedback:
-        return self.inner.read()
+    def _read(self, t_s: float) -> Feedback:
+        return self.inner.read(t_s)
 
-    def disable(self) -> None:
+    def _disable(self, was: State) -> None:
         self.inner.disable()
 
-    def close(self) -> None:
+    def _close(self) -> None:
         self.inner.close()
 
     def summary(self) -> dict[str, Any]:
@@ -114,7 +114,7 @@ def make_backend(name: str, config: Config, platform: Platform, feed: TaggedFeed
     if name == "mirror":
         inner = MirrorBackend(config, platform, BackendOptions({"start_stroke_m": strokes}))
     elif name == "can":
-        from hil.canmaster.backend import CanBackend
+        from hil.canmaster.backend import CanBackend  # lazy: canopen, for the can backend only
 
         inner = CanBackend(config, platform, BackendOptions({
             "channel": f"bench-{uuid.uuid4().hex[:8]}", "clock": "wall", "rate_hz": rate_hz,

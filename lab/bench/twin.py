@@ -54,7 +54,7 @@ def measure(
             lengths = ik_one(platform, bench_pose(platform, t))
             stroke = tuple(lengths[i] - float(home[i]) for i in range(6))
             backend.write(Setpoint(t, stroke, (0.0,) * 6, (0.0,) * 6))
-            fb = backend.read()
+            fb = backend.read(t)
             max_gap = max(max_gap, fb.extra["constraint_gap_m"])
         wall = time.perf_counter() - t0
         summary = backend.summary()

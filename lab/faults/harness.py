@@ -59,6 +59,7 @@ from lab.faults.wall import (
     sc_sigint,
     sc_sigterm,
 )
+from lab.hostprobe import Probe
 
 # -- the registry -------------------------------------------------------------------------------
 
@@ -109,8 +110,6 @@ def stopped_by_host(res: Result, host_worst_ms: float | None) -> bool:
 
 
 def run_scenario(name: str, config: Config, platform: Platform, out: Path) -> Result:
-    from lab.hostprobe import Probe
-
     fn, lockstep = SCENARIOS[name]
     t0 = time.monotonic()
     if lockstep:

@@ -14,7 +14,10 @@ from pathlib import Path
 from typing import Any
 
 import can
+import numpy as np
 
+from hil.backends import create_backend
+from hil.clock import SteppedClock, WallClock
 from hil.config import Config
 from hil.errors import EXIT_FAULT, EXIT_OK
 from hil.geometry import Platform
@@ -51,13 +54,10 @@ class Lockstep:
     rows: list[Row] = field(default_factory=list)
 
     def run(self) -> Lockstep:
-        import numpy as np
-
-        from hil.backends import create_backend
-        from hil.clock import SteppedClock, WallClock
-        from hil.motion import PlannedMotion, plan_run
-        from hil.runloop import Runner
-        from trajectories import library
+        # Only a run plans: listing the scenarios (faults --help) loads no ruckig.
+        from hil.motion import PlannedMotion, plan_run  # lazy: ruckig
+        from hil.runloop import Runner  # lazy: ruckig
+        from trajectories import library  # lazy: ruckig
 
         rate = self.config.scheduler.rate_hz
         traj = library.build(self.trajectory, self.config, self.platform, rate_hz=rate)
@@ -233,8 +233,8 @@ def sc_emcy(config: Config, platform: Platform, out: Path) -> Result:
 
 
 def sc_following_error(config: Config, platform: Platform, out: Path) -> Result:
-    from firmware_proto import LeadScrewPlant
-    from firmware_proto.plant import ActuatorSpec
+    from firmware_proto import LeadScrewPlant  # lazy: drive-core, this scenario's own plant
+    from firmware_proto.plant import ActuatorSpec  # lazy: drive-core
 
     res = Result("following-error", "leg 5 stalled (400 N load, over the stall force) at t = 3 s",
                  "quick stop all, node 5 0x8611 (following error), exit 1")

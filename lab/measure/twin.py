@@ -30,6 +30,7 @@ from hil.statics import inverse_dynamics, static_leg_forces
 from hil.testing.twinruns import drive, rise_then, rotation_error_deg, smoothstep, translation_error_m
 from sim.backend import SimBackend
 from sim.urdf import effective_mass_model
+from trajectories.library import build
 
 Array = npt.NDArray[np.float64]
 RISE_S = 2.5
@@ -37,8 +38,6 @@ TAIL_S = 1.0
 
 
 def measure_move(config: Config, platform: Platform, name: str) -> dict[str, float]:
-    from trajectories.library import build
-
     traj = build(name, config, platform)
     dur = float(traj.duration_s)
 
@@ -99,7 +98,7 @@ def _run_to_neutral(config: Config, platform: Platform,
         lengths = ik_one(platform, [float(v) for v in pose])
         backend.write(Setpoint(t, tuple(lengths[i] - float(home[i]) for i in range(6)),
                                (0.0,) * 6, (0.0,) * 6))
-        fb = backend.read()
+        fb = backend.read(t)
         if abs(t - RISE_S - 1.0) < 0.5 / rate:
             first = fb
     return backend, first
@@ -111,7 +110,7 @@ def measure_hold(config: Config, platform: Platform, hold_s: float = 60.0) -> di
     backend, first = _run_to_neutral(config, platform, hold_s)
     wall = time.perf_counter() - t0
     try:
-        last = backend.read()
+        last = backend.read(RISE_S + hold_s)
         a = np.array(first.pose)
         b = np.array(last.pose)
         fa = np.array(first.forces_n, dtype=np.float64)
@@ -136,7 +135,7 @@ def measure_overload(config: Config, platform: Platform, payload_kg: float) -> d
     need = static_leg_forces(platform, effective_mass_model(heavy), platform.neutral_pose)[0]
     backend, _ = _run_to_neutral(heavy, platform, 1.0)
     try:
-        fb = backend.read()
+        fb = backend.read(RISE_S + 1.0)
         summary = backend.summary()
     finally:
         backend.close()

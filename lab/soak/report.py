@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.errors import InputError
+from lab.soak.run import soak_ok
 
 HEADER = ("| part | chain | ticks | simulated | late p50 / p99 / max | overruns | limit violations "
           "| setpoints on the CAN wire | RSS MB, 2nd tenth → last tenths | max error | result |\n"
@@ -55,8 +56,6 @@ def _rss(p: dict[str, Any]) -> str:
 
 
 def _result(p: dict[str, Any]) -> str:
-    from lab.soak.run import soak_ok
-
     ok = soak_ok([p])
     notes = []
     stops = p.get("host_stops") or []

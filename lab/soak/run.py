@@ -36,7 +36,8 @@ from pathlib import Path
 from typing import Any
 
 from hil import realtime
-from hil.config import Config
+from hil.canmaster.busload import budget
+from hil.config import Config, load_config
 from hil.geometry import Platform
 from hil.testing import netns
 from lab.faults.base import CLI, free_udp_port
@@ -88,7 +89,7 @@ def _telemetry_counts(path: Path) -> list[tuple[int, ...]]:
 
 
 def _wire_frames(path: Path) -> Iterator[tuple[int, bytes]]:
-    import can
+    import can  # lazy: python-can, only to read a CAN log back (not for the table or the plan)
 
     for msg in can.LogReader(str(path)):
         if not msg.is_error_frame and not msg.is_remote_frame:
@@ -185,8 +186,6 @@ def run_part(part: Part, timeout_s: float) -> dict[str, Any]:
             result[f"{prefix}_end_mb"] = _peak(got, wall, 0.7, 0.95)
             result[f"{prefix}_peak_mb"] = top / 1024
     if part.can_log is not None and part.can_log.exists() and (part.out / "telemetry.csv").exists():
-        from hil.config import load_config
-
         chk = check_wire(part.can_log, part.out / "telemetry.csv", load_config().can.node_ids)
         result["wire"] = {
             "ok": chk.ok,
@@ -249,8 +248,6 @@ def _drives_report(path: Path, wait_s: float = 20.0) -> dict[str, Any] | None:
 
 def highest_can_rate(config: Config) -> float:
     """The highest 50 Hz step at or under 1 kHz within the bus budget."""
-    from hil.canmaster.busload import budget
-
     b = budget(
         50.0,
         config.can.bitrate,
@@ -275,7 +272,7 @@ def plan_parts(
     rt_priority: int = 0,
     hour_s: float = 3600.0,
 ) -> list[Part]:
-    from trajectories import library
+    from trajectories import library  # lazy: ruckig, not for soak --help or --table
 
     spiral_s = library.build("spiral", config, platform).duration_s
     can_rate = can_rate_hz or highest_can_rate(config)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from hil.backends import create_backend
-from hil.backends.base import Backend, Feedback, Setpoint
+from hil.backends.base import Backend, Feedback, Setpoint, State
 from hil.config import Config
 from hil.errors import DriveFault
 from hil.geometry import Platform
@@ -21,15 +21,15 @@ class Recorder(Backend):
         self.fail_at = fail_at
         self.calls: list[str] = []
 
-    def connect(self) -> None:
+    def _connect(self) -> None:
         self.calls.append("connect")
         self.inner.connect()
 
-    def enable(self) -> Feedback:
+    def _enable(self) -> Feedback:
         self.calls.append("enable")
         return self.inner.enable()
 
-    def write(self, setpoint: Setpoint) -> None:
+    def _write(self, setpoint: Setpoint) -> None:
         if self.fail_at is not None and len(self.sent) == self.fail_at:
             raise DriveFault(3, 0x8611, "following error")
         if self.calls[-1] != "write":
@@ -37,13 +37,13 @@ class Recorder(Backend):
         self.sent.append(setpoint)
         self.inner.write(setpoint)
 
-    def read(self) -> Feedback:
-        return self.inner.read()
+    def _read(self, t_s: float) -> Feedback:
+        return self.inner.read(t_s)
 
-    def disable(self) -> None:
+    def _disable(self, was: State) -> None:
         self.calls.append("disable")
         self.inner.disable()
 
-    def close(self) -> None:
+    def _close(self) -> None:
         self.calls.append("close")
         self.inner.close()

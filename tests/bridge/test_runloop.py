@@ -159,10 +159,10 @@ def test_mirror_lags_and_is_speed_limited(config: Config, platform: Platform) ->
     assert fb.stroke_m == (0.0,) * 6
     b.write(Setpoint(0.0, (0.1,) * 6, (0.0,) * 6, (1500.0,) * 6))
     b.write(Setpoint(0.5, (0.1,) * 6, (0.0,) * 6, (1500.0,) * 6))
-    x = b.read().stroke_m[0]
+    x = b.read(0.5).stroke_m[0]
     assert x == pytest.approx(0.05, abs=1e-3)  # 0.1 m/s for 0.5 s
     b.write(Setpoint(2.0, (0.1,) * 6, (0.0,) * 6, (1500.0,) * 6))
-    assert b.read().stroke_m[0] == pytest.approx(0.1, abs=1e-9)
+    assert b.read(0.5).stroke_m[0] == pytest.approx(0.1, abs=1e-9)
     b.close()
     b.close()  # safe twice
 

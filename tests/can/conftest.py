@@ -44,7 +44,7 @@ def hold(backend: CanBackend, stroke: tuple[float, ...], ticks: int, t0: float =
     t = t0
     for _ in range(ticks):
         backend.write(Setpoint(t, stroke, (0.0,) * 6, (1500.0,) * 6))
-        backend.read()
+        backend.read(t)
         t += period
     return t
 
@@ -56,7 +56,7 @@ def ramp(backend: CanBackend, start: tuple[float, ...], speed_m_s: float, ticks:
     for k in range(1, ticks + 1):
         stroke = tuple(s + speed_m_s * period * k for s in start)
         backend.write(Setpoint(t, stroke, (speed_m_s,) * 6, (1500.0,) * 6))
-        backend.read()
+        backend.read(t)
         t += period
     return t
 

@@ -59,7 +59,7 @@ def test_drive_that_stops_answering(backend_factory: Callable[..., CanBackend]) 
     b = _enabled(backend_factory, drive_bus_wrap=wrap)
     box[0].drop = lambda m: (m.arbitration_id & 0x7F) == 4  # node 4 falls silent
     hold(b, START, 3)  # stale for three ticks: leg 4 has no reading, the others do
-    fb = b.read()
+    fb = b.read(0.0)
     assert fb.stroke_m[3] != fb.stroke_m[3] and fb.extra["stale_legs"] == 1
     assert fb.stroke_m[:3] == pytest.approx(START[:3], abs=1e-5)
     with pytest.raises(DriveFault) as err:
@@ -77,12 +77,12 @@ def test_one_dropped_tpdo_is_one_stale_tick(backend_factory: Callable[..., CanBa
     b = _enabled(backend_factory, drive_bus_wrap=wrap)
     box[0].drop = first(1, lambda m: m.arbitration_id == 0x183)
     hold(b, START, 1)
-    assert b.read().extra["stale_legs"] == 1
+    assert b.read(0.0).extra["stale_legs"] == 1
     hold(b, START, 5, t0=0.02)
     s = b.summary()
     assert s["fault"] is None and s["tpdo_missing"] == 1
     assert s["tpdo_watch"] == {"3": {"missed": 1, "late": 0, "longest_run": 1}}
-    assert b.read().extra["stale_legs"] == 0
+    assert b.read(0.0).extra["stale_legs"] == 0
 
 
 def test_a_drive_missing_too_often_trips_its_leaky_counter(

@@ -102,7 +102,7 @@ def follow(b: CanBackend, strokes: Callable[[float], tuple[float, ...]], seconds
             time.sleep(wait)
         s = strokes(t)
         b.write(Setpoint(t, s, (0.0,) * 6, (1500.0,) * 6))
-        fb = b.read()
+        fb = b.read(t)
         if t > seconds / 2:
             cmd = strokes(t - 0.06)  # the legs lag by about three ticks
             worst = max(worst, max(abs(m - c) for m, c in zip(fb.stroke_m, cmd, strict=True)))

@@ -85,7 +85,7 @@ def test_a_tpdo_after_the_wait_but_before_the_next_sync_is_data(
     s = b.summary()
     assert tap.delayed == 1 and s["fault"] is None
     assert s["tpdo_late"] == 1 and s["tpdo_missing"] == 0
-    assert b.read().stroke_m == pytest.approx(START, abs=1e-5)
+    assert b.read(0.0).stroke_m == pytest.approx(START, abs=1e-5)
 
 
 def test_answers_handed_over_after_the_next_sync_are_late_data_not_fresh(
@@ -108,7 +108,7 @@ def test_answers_handed_over_after_the_next_sync_are_late_data_not_fresh(
     b.network.subscribe(od.COB_TPDO1 + 1, stall)
     for k in range(3):
         hold(b, START, 1, t0=k * 0.1)
-        seen.append(b.read().stroke_m)
+        seen.append(b.read(0.0).stroke_m)
     s = b.summary()
     assert s["fault"] is None
     # The stalled tick had no fresh reading of nodes 2-6 (nan, not the last one as new) ...
@@ -123,7 +123,7 @@ def test_a_drive_silent_for_three_syncs_stops_all(
     b, tap = _tap(backend_factory, slow_config)
     tap.drop = lambda m: m.arbitration_id == od.COB_TPDO1 + 3
     hold(b, START, 3)  # three SYNCs without node 3: stale, the cycle goes on
-    assert b.read().stroke_m[2] != b.read().stroke_m[2]  # nan
+    assert b.read(0.0).stroke_m[2] != b.read(0.0).stroke_m[2]  # nan
     with pytest.raises(DriveFault) as err:
         hold(b, START, 1)
     assert (err.value.node, err.value.code) == (3, 0x8250)
@@ -148,7 +148,7 @@ def test_a_cycle_held_in_its_own_receiving_takes_the_answers_on_the_bus_as_on_ti
     seen = []
     for k in range(3):
         hold(b, START, 1, t0=k * 0.1)
-        seen.append(b.read().stroke_m)
+        seen.append(b.read(0.0).stroke_m)
     s = b.summary()
     assert s["fault"] is None and not armed[0]
     assert all(v == v for row in seen for v in row)  # no stale leg: every answer was in time
@@ -179,7 +179,7 @@ def test_a_drive_yet_to_answer_at_enable_is_stale_not_a_stop(
     s = b.summary()
     assert tap.dropped == 2 and s["fault"] is None
     assert s["tpdo_watch"]["4"]["missed"] == 2 and s["tpdo_watch"]["4"]["longest_run"] == 2
-    assert b.read().stroke_m == pytest.approx(START, abs=1e-5)
+    assert b.read(0.0).stroke_m == pytest.approx(START, abs=1e-5)
 
 
 def test_a_drive_that_never_answers_stops_enable_after_three_syncs(

@@ -221,7 +221,7 @@ def run_ticks(b: CanBackend, bursts: list[list[can.Message]], wire: Wire | None)
             wire.send_stray(msg)
         try:
             b.write(Setpoint(t, hold, (0.0,) * 6, (1000.0,) * 6))
-            b.read()
+            b.read(t)
         except DriveFault as exc:
             assert exc.node in (*CONFIG.can.node_ids, CONFIG.can.master_node_id)
             assert exc.meaning

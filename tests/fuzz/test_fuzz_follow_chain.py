@@ -71,9 +71,9 @@ class RecordingMirror(MirrorBackend):
         super().__init__(config, platform, options)
         self.written: list[Setpoint] = []
 
-    def write(self, setpoint: Setpoint) -> None:
+    def _write(self, setpoint: Setpoint) -> None:
         self.written.append(setpoint)
-        super().write(setpoint)
+        super()._write(setpoint)
 
 
 def datagram(part: tuple[str, Any], vehicle: Packer, other: Packer, t_s: float) -> bytes:

@@ -159,7 +159,7 @@ def test_snapshots_headless(tmp_path: Path, leg_config: Config,
             pose = leg_platform.neutral_pose * smoothstep(t)
             stroke = inverse_kinematics(leg_platform, pose)[0] - leg_platform.home_leg_m
             backend.write(Setpoint(t, tuple(stroke), (0.0,) * 6, (0.0,) * 6))
-            backend.read()
+            backend.read(t)
         backend.disable()
     names = sorted(p.name for p in tmp_path.iterdir())
     assert names == ["twin_end.png", "twin_start.png"]
@@ -218,14 +218,14 @@ def test_backend_lifecycle_and_errors(leg_config: Config, leg_platform: Platform
                                       monkeypatch: pytest.MonkeyPatch) -> None:
     backend = create_backend("sim", leg_config, leg_platform, {"physics_hz": 1000})
     assert isinstance(backend, SimBackend)
-    with pytest.raises(BackendError, match="not connected"):
+    with pytest.raises(BackendError, match=r"^sim: enable in state closed$"):
         backend.enable()
     backend.connect()
-    with pytest.raises(BackendError, match="before enable"):
+    with pytest.raises(BackendError, match=r"^sim: write in state connected$"):
         backend.write(Setpoint(0.0, (0.0,) * 6, (0.0,) * 6, (0.0,) * 6))
     fb = backend.enable()
     assert fb.pose is not None and fb.forces_n is not None and "constraint_gap_m" in fb.extra
-    with pytest.raises(BackendError, match="six finite"):
+    with pytest.raises(BackendError, match="sim: a setpoint needs 6 finite strokes"):
         backend.write(Setpoint(0.0, (0.0,) * 5, (0.0,) * 6, (0.0,) * 6))
     backend.write(Setpoint(0.0, (0.01,) * 6, (0.0,) * 6, (0.0,) * 6))
     backend.write(Setpoint(0.02, (0.01,) * 6, (0.0,) * 6, (0.0,) * 6))
