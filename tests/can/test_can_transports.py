@@ -117,8 +117,9 @@ def test_socketcan_vcan0_two_processes(tmp_path: Path) -> None:
     # Beside a busy loop per host core the emulated guest ran 2.6 times slower still and
     # one drive timed out on its RPDOs (0x8250, 5 periods = 1 s): the drives' RPDO time-out,
     # the heartbeat and the scheduler's stall bound allow 3 s. The test is of the kernel's
-    # socketcan path, not of timing.
-    cfg.write_text("[can]\ntpdo_timeout_periods = 0.9\nheartbeat_timeout_s = 3.0\n"
+    # socketcan path, not of timing. The master's heartbeat thread was once starved for
+    # over 3 s there (the drive's consumer time-out, 0x8130): 10 s.
+    cfg.write_text("[can]\ntpdo_timeout_periods = 0.9\nheartbeat_timeout_s = 10.0\n"
                    "bootup_timeout_s = 30.0\nsdo_timeout_s = 2.0\nfollowing_error_window_m = 0.04\n"
                    "feedback_max_age_s = 3.0\nrpdo_timeout_periods = 15.0\ntpdo_miss_cycles = 10\n"
                    "tpdo_leak_limit = 40\n"
