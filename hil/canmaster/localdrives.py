@@ -2,7 +2,7 @@
 
 Six :class:`firmware_proto.DriveGroup` drives on a bus of their own to the
 master's channel, moving the lead-screw model or the twin
-(:mod:`hil.canmaster.drives`). On the wall clock they run in their own thread;
+(:mod:`hil.canmaster.plants`). On the wall clock they run in their own thread;
 in lockstep the master's cycle steps them, in sub-steps no longer than that
 thread's tick. Also here: how far the legs run behind a command, which
 depends on what the drives move.
@@ -16,7 +16,7 @@ from collections.abc import Callable
 from typing import Any
 
 from hil.canmaster.bus import open_bus
-from hil.canmaster.drives import make_plant, servo_calibration
+from hil.canmaster.plants import make_plant, servo_calibration
 from hil.config import Config
 from hil.geometry import Platform
 

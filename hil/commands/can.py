@@ -10,7 +10,7 @@ import argparse
 import json
 from typing import Any
 
-from hil.commands.common import config_and_platform
+from hil.commands.inputs import config_and_platform
 from hil.errors import InputError
 from hil.scheduler import check_rate
 

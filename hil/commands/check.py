@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from hil.commands.runcommon import tick_rate
+from hil.commands.runcli import tick_rate
 from hil.config import load_config
 from hil.errors import InputError, WorkspaceError
 from hil.geometry import Platform

@@ -17,9 +17,9 @@ import importlib.util
 import json
 from typing import Any
 
-from hil.commands.common import config_and_platform, output_dir
+from hil.commands.inputs import config_and_platform, output_dir
 from hil.commands.run import run_trajectory
-from hil.commands.runcommon import add_backend_arguments, tick_rate
+from hil.commands.runcli import add_backend_arguments, tick_rate
 from hil.errors import EXIT_OK, WorkspaceError
 from hil.plots import plot_run
 from trajectories import library, preflight

@@ -21,7 +21,7 @@ import json
 import math
 from pathlib import Path
 
-from hil.commands.common import output_file
+from hil.commands.inputs import output_file
 from hil.errors import InputError
 from hil.mavlink import vehiclelike as vl
 from hil.mavlink.feed import parse_connection

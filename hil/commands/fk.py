@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from hil.commands.common import config_and_platform, parse_numbers
+from hil.commands.inputs import config_and_platform, parse_numbers
 from hil.errors import EXIT_OK, EXIT_UNREACHABLE
 from hil.kinematics import forward_kinematics, forward_kinematics_result
 from hil.workspace import evaluate, violations

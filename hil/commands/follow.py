@@ -14,8 +14,8 @@ import numpy as np
 from hil import realtime
 from hil.backends import create_backend
 from hil.clock import make_clock
-from hil.commands.common import config_and_platform, output_dir
-from hil.commands.runcommon import (
+from hil.commands.inputs import config_and_platform, output_dir
+from hil.commands.runcli import (
     Progress,
     add_backend_arguments,
     backend_options,
@@ -26,8 +26,8 @@ from hil.commands.runcommon import (
 from hil.errors import InputError
 from hil.mavlink.config import CUEING_MODES, MavlinkConfig, resolve
 from hil.mavlink.cue import MotionCue
+from hil.mavlink.decode import VehicleSample
 from hil.mavlink.feed import MavlinkFeed, parse_connection, parse_source
-from hil.mavlink.frames import VehicleSample
 from hil.mavlink.live import LiveMotion
 from hil.mavlink.replay import ReplayFeed, is_tlog_path
 from hil.mavlink.signing import load_signing_key

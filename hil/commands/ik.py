@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 
-from hil.commands.common import config_and_platform, parse_numbers, read_pose_csv
+from hil.commands.inputs import config_and_platform, parse_numbers, read_pose_csv
 from hil.errors import EXIT_OK, EXIT_UNREACHABLE, InputError
 from hil.kinematics import inverse_kinematics
 from hil.workspace import evaluate, violations

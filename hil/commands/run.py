@@ -11,8 +11,8 @@ import numpy as np
 from hil import realtime
 from hil.backends import create_backend
 from hil.clock import make_clock
-from hil.commands.common import config_and_platform, output_dir
-from hil.commands.runcommon import (
+from hil.commands.inputs import config_and_platform, output_dir
+from hil.commands.runcli import (
     Progress,
     add_backend_arguments,
     backend_options,

@@ -17,8 +17,8 @@ import time
 from typing import TYPE_CHECKING, Any
 
 from hil import realtime
-from hil.commands.common import config_and_platform, output_file
-from hil.commands.runcommon import add_realtime_argument
+from hil.commands.inputs import config_and_platform, output_file
+from hil.commands.runcli import add_realtime_argument
 from hil.errors import InputError
 
 if TYPE_CHECKING:
@@ -49,8 +49,8 @@ def serve(args: argparse.Namespace, config: Config, platform: Platform) -> int:
     from firmware_proto.group import parse_nodes  # lazy: drive-core
     from firmware_proto.servos import open_bus, run_servos  # lazy: python-can
     from hil.canmaster.bus import check_bitrate  # lazy: python-can
-    from hil.canmaster.drives import make_plant, servo_calibration  # lazy: drive-core
     from hil.canmaster.echo import ECHOING_INTERFACES, EchoDroppingBus  # lazy: python-can
+    from hil.canmaster.plants import make_plant, servo_calibration  # lazy: drive-core
 
     try:
         nodes = parse_nodes(args.nodes)

@@ -6,7 +6,7 @@ import argparse
 import dataclasses
 import json
 
-from hil.commands.common import config_and_platform
+from hil.commands.inputs import config_and_platform
 from hil.errors import EXIT_OK
 from hil.sizing import sizing_rows
 

@@ -4,7 +4,7 @@ autopilot or IMU mounted on the platform (hardware in the loop).
 Pure, like the washout: the state lives in the object, time is passed in.
 
 * Angles: the sample's ZYX attitude converted to the platform's FLU (roll → roll,
-  pitch → −pitch, yaw → −yaw, hil.mavlink.frames), yaw relative to the first
+  pitch → −pitch, yaw → −yaw, hil.mavlink.coords), yaw relative to the first
   sample's (that yaw is zero), unwrapped so a turn through ±180° is continuous;
   then each axis's ``gain`` and ``sign`` (1 and 1 reproduce it). Translation
   stays at neutral.
@@ -35,7 +35,7 @@ import numpy as np
 
 from hil.geometry import Platform
 from hil.mavlink.config import CueingParams
-from hil.mavlink.frames import VehicleSample
+from hil.mavlink.decode import VehicleSample
 from hil.mavlink.washout import (
     KNEE_FRACTION,
     Array,

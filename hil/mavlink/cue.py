@@ -26,8 +26,8 @@ from hil.geometry import Platform
 from hil.mavlink.attitude import workspace_reach
 from hil.mavlink.config import CueingConfig, CueProfile, MavlinkConfig, resolve
 from hil.mavlink.cueprofile import ProfiledCue
+from hil.mavlink.decode import VehicleSample
 from hil.mavlink.fade import Fade
-from hil.mavlink.frames import VehicleSample
 from hil.mavlink.washout import Array, CueOutput
 
 CueState = Literal["waiting", "fading_in", "following", "fading_out", "holding"]

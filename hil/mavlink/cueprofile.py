@@ -14,8 +14,8 @@ import numpy as np
 
 from hil.mavlink.attitude import AttitudeCue
 from hil.mavlink.config import CueingParams, CueProfile
+from hil.mavlink.decode import VehicleSample
 from hil.mavlink.fade import Fade
-from hil.mavlink.frames import VehicleSample
 from hil.mavlink.washout import Array, CueOutput, Washout
 
 

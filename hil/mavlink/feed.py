@@ -32,19 +32,16 @@ from pymavlink.dialects.v20 import all as mavlink2
 
 from hil.errors import InputError
 from hil.mavlink.config import MavlinkConfig
-from hil.mavlink.frames import (
+from hil.mavlink.coords import Vec3, body_rates_between, gravity_specific_force, specific_force_from_velocity
+from hil.mavlink.decode import (
     DROP_REASONS,
     MOTION_MESSAGES,
     Drop,
     Reading,
-    Vec3,
     VehicleSample,
-    body_rates_between,
     check_rates,
     check_specific_force,
     decode,
-    gravity_specific_force,
-    specific_force_from_velocity,
 )
 from hil.mavlink.link import TcpLink
 from hil.mavlink.signing import SignatureChecker, wall_ticks
@@ -61,7 +58,7 @@ MAV_STATE_ACTIVE = 4
 # Specific-force sources in order of preference (docs/mavlink.md, "Fields used"): the
 # vehicle's scaled IMUs; the simulator's truth; then the simulator's truth velocity
 # differentiated before RAW_IMU, whose units only ArduPilot's scaling makes known
-# (hil/mavlink/frames.py); then the estimated velocity differentiated. None fresh: gravity.
+# (hil/mavlink/decode.py); then the estimated velocity differentiated. None fresh: gravity.
 FORCE_PRIORITY = ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "SIM_STATE",
                   "HIL_STATE_QUATERNION", "RAW_IMU", "LOCAL_POSITION_NED")
 # Whose gyro gives an AHRS2 attitude its rates: the IMUs, in the same order.

@@ -25,7 +25,7 @@ import math
 import random
 from dataclasses import dataclass
 
-from hil.mavlink.frames import G0_M_S2, Vec3, ned_to_body
+from hil.mavlink.coords import G0_M_S2, Vec3, ned_to_body
 
 # Longest integration sub-step: a slow sample rate must not coarsen the flight.
 MAX_SUBSTEP_S = 0.01

@@ -32,7 +32,7 @@ from hil.errors import WorkspaceError
 from hil.geometry import Platform
 from hil.kinematics import ik_one
 from hil.mavlink.cue import CueState, MotionCue
-from hil.mavlink.frames import VehicleSample
+from hil.mavlink.decode import VehicleSample
 from trajectories import preflight
 from trajectories.planner import plan_move
 from trajectories.streaming import Follower

@@ -38,15 +38,9 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import all as mavlink2
 
 from hil.mavlink import vehiclelike as vl
+from hil.mavlink.coords import G0_M_S2, Vec3, body_to_ned, euler_to_quaternion, ned_to_body
 from hil.mavlink.flights import Flight
 from hil.mavlink.flights import MotionState as MotionState
-from hil.mavlink.frames import (
-    G0_M_S2,
-    Vec3,
-    body_to_ned,
-    euler_to_quaternion,
-    ned_to_body,
-)
 from hil.mavlink.profiles import turns_profile
 from hil.mavlink.signing import wall_ticks
 

@@ -43,7 +43,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hil.mavlink.config import AXES, CueingParams
-from hil.mavlink.frames import G0_M_S2, Vec3
+from hil.mavlink.coords import G0_M_S2, Vec3
 
 Array = npt.NDArray[np.float64]
 

@@ -9,8 +9,8 @@ import numpy.typing as npt
 from hil.config import Config
 from hil.geometry import Platform
 from hil.mavlink.cue import MotionCue
+from hil.mavlink.decode import VehicleSample
 from hil.mavlink.flights import Flight
-from hil.mavlink.frames import VehicleSample
 
 Array = npt.NDArray[np.float64]
 

@@ -9,7 +9,7 @@ import platform as host
 import time
 from typing import Any
 
-from hil.commands.common import config_and_platform, output_file
+from hil.commands.inputs import config_and_platform, output_file
 from hil.errors import EXIT_OK, InputError
 from lab.bench import SECTIONS
 

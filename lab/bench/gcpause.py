@@ -15,7 +15,7 @@ from typing import Any
 import canopen  # noqa: F401  - loaded as the master loads it
 import ruckig  # noqa: F401
 
-from hil.canmaster.drives import make_plant
+from hil.canmaster.plants import make_plant
 from hil.config import Config
 from hil.geometry import Platform
 

@@ -34,8 +34,8 @@ from hil.errors import InputError, StewartError
 from hil.geometry import Platform
 from hil.kinematics import ik_one
 from hil.mavlink.cue import MotionCue
+from hil.mavlink.decode import VehicleSample
 from hil.mavlink.feed import MavlinkFeed
-from hil.mavlink.frames import VehicleSample
 from hil.mavlink.live import LiveMotion
 from hil.runloop import Runner
 from lab.bench.mavlink_vehicle import Segment, yaw_tag

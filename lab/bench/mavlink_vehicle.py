@@ -27,7 +27,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from hil.errors import InputError
-from hil.mavlink.frames import Vec3, gravity_specific_force
+from hil.mavlink.coords import Vec3, gravity_specific_force
 from hil.mavlink.sender import MotionSender
 
 # Yaw carries the tag: float32 near ±3 rad resolves 2.4e-7 rad, far below a step.

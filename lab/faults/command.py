@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from hil.commands.common import config_and_platform, output_dir
+from hil.commands.inputs import config_and_platform, output_dir
 from hil.errors import EXIT_FAULT, EXIT_OK, InputError
 from lab.faults.base import Result
 from lab.faults.harness import (

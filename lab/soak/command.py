@@ -8,7 +8,7 @@ import math
 from typing import Any
 
 from hil import realtime
-from hil.commands.common import config_and_platform, output_dir
+from hil.commands.inputs import config_and_platform, output_dir
 from hil.errors import EXIT_FAULT, EXIT_OK, InputError
 from hil.scheduler import check_rate
 from lab.soak import report as soakreport

@@ -68,7 +68,7 @@ def test_plot_of_a_foreign_csv_is_a_one_line_error(
 
 
 def test_saturation_is_never_silent_in_the_summary_table() -> None:
-    from hil.commands.runcommon import format_summary
+    from hil.commands.runcli import format_summary
 
     base = {"ticks": 10, "faults": [], "events": [], "force_limit_n": 250.0}
     assert not any("SATURATED" in line for line in format_summary({**base, "force_saturated_ticks": 0}))

@@ -25,7 +25,7 @@ from hil.config import Config
 from hil.errors import EXIT_INTERRUPTED
 from hil.geometry import Platform
 from hil.mavlink.cue import MotionCue
-from hil.mavlink.frames import VehicleSample
+from hil.mavlink.decode import VehicleSample
 from hil.mavlink.live import LiveMotion
 from hil.mavlink.sender import SyntheticFlight
 from hil.motion import MotionSource, PlannedMotion, plan_run

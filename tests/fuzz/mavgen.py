@@ -15,8 +15,9 @@ import numpy as np
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import all as mav2
 
+from hil.mavlink.coords import G0_M_S2, euler_to_quaternion
+from hil.mavlink.decode import MOTION_MESSAGES, VehicleSample
 from hil.mavlink.feed import MavlinkFeed
-from hil.mavlink.frames import G0_M_S2, MOTION_MESSAGES, VehicleSample, euler_to_quaternion
 
 KINDS: tuple[str, ...] = ("ATTITUDE", "ATTITUDE_QUATERNION", "HIL_STATE_QUATERNION", "AHRS2",
                           "HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU",

@@ -20,8 +20,7 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import all as mav2
 
 from hil.mavlink.config import MavlinkConfig
-from hil.mavlink.feed import FALLBACK_ATTITUDE, FORCE_PRIORITY, MavlinkFeed
-from hil.mavlink.frames import (
+from hil.mavlink.decode import (
     ANGLE_SLACK_RAD,
     MAX_RATE_RAD_S,
     MAX_SPECIFIC_FORCE_M_S2,
@@ -31,6 +30,7 @@ from hil.mavlink.frames import (
     VehicleSample,
     decode,
 )
+from hil.mavlink.feed import FALLBACK_ATTITUDE, FORCE_PRIORITY, MavlinkFeed
 from hil.mavlink.signing import NEW_STREAM_SLACK_TICKS, TICKS_PER_S, wall_ticks
 from hil.mavlink.triage import JUNK_TAIL, Newest, carries_heartbeat, headers
 from tests.fuzz.mavgen import Link, Motion, Packer, drain_to_sentinel, encode, motions

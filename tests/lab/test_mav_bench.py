@@ -17,7 +17,7 @@ from pymavlink.dialects.v20 import all as mavlink2
 from hil.config import Config
 from hil.errors import InputError
 from hil.geometry import Platform
-from hil.mavlink.frames import decode
+from hil.mavlink.decode import decode
 from hil.mavlink.sender import MotionSender
 from lab.bench import mavlink as bench
 from lab.bench.mavlink_stats import input_rate

@@ -35,8 +35,9 @@ from pymavlink.dialects.v20 import all as mavlink2
 from hil.cli import main
 from hil.errors import EXIT_USAGE
 from hil.mavlink import vehiclelike as vl
+from hil.mavlink.coords import G0_M_S2
+from hil.mavlink.decode import Reading, decode
 from hil.mavlink.flights import Flight
-from hil.mavlink.frames import G0_M_S2, Reading, decode
 from hil.mavlink.profiles import PROFILES
 from hil.mavlink.sender import Snapshot, TcpServerLink, encode_vehicle_message
 from hil.mavlink.vehiclelike import VehicleLike

@@ -33,7 +33,7 @@ from hil.config import Config
 from hil.errors import EXIT_OK, EXIT_USAGE
 from hil.geometry import Platform
 from hil.mavlink.cue import MotionCue
-from hil.mavlink.frames import VehicleSample
+from hil.mavlink.decode import VehicleSample
 from hil.mavlink.live import MAX_CATCH_UP_TICKS, NEUTRAL_TOL, LiveMotion
 from hil.mavlink.sender import FAULTS, MotionSender, SyntheticFlight
 from hil.runloop import Runner

@@ -46,10 +46,11 @@ from hil.mavlink.config import (
     preset_names,
     resolve,
 )
+from hil.mavlink.coords import G0_M_S2
 from hil.mavlink.cue import MotionCue
 from hil.mavlink.cueprofile import ProfiledCue
+from hil.mavlink.decode import VehicleSample
 from hil.mavlink.fade import Fade
-from hil.mavlink.frames import G0_M_S2, VehicleSample
 from hil.mavlink.sender import SyntheticFlight
 from hil.mavlink.washout import (
     _GRAVITY_UP,

@@ -15,14 +15,14 @@ import pytest
 
 from hil.errors import InputError
 from hil.mavlink.config import MavlinkConfig
-from hil.mavlink.feed import FORCE_PRIORITY, MavlinkFeed, parse_connection, parse_source
-from hil.mavlink.frames import (
+from hil.mavlink.coords import (
     G0_M_S2,
-    VehicleSample,
     euler_to_quaternion,
     gravity_specific_force,
     specific_force_from_velocity,
 )
+from hil.mavlink.decode import VehicleSample
+from hil.mavlink.feed import FORCE_PRIORITY, MavlinkFeed, parse_connection, parse_source
 from hil.mavlink.sender import MotionSender
 from hil.mavlink.signing import SignatureChecker, load_signing_key
 

@@ -1,4 +1,5 @@
-"""What ``run``, ``demo`` and ``follow`` share: backend options, progress, the summary table."""
+"""The run commands' command line (``run``, ``demo``, ``follow``): backend and real-time
+options, the tick rate, the progress line, the summary table."""
 
 from __future__ import annotations
 

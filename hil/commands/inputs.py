@@ -1,4 +1,5 @@
-"""Helpers shared by subcommands: config loading, pose parsing, output paths."""
+"""What a command reads and where it writes: the config (limits scaled), numbers and pose
+CSVs parsed, output paths made and checked before anything runs."""
 
 from __future__ import annotations
 

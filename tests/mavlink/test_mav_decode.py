@@ -14,8 +14,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import all as mavlink2
 
-from hil.mavlink import frames
-from hil.mavlink.frames import G0_M_S2, Drop, Reading
+from hil.mavlink import coords
+from hil.mavlink.coords import G0_M_S2
+from hil.mavlink.decode import DROP_REASONS, Drop, Reading, decode
 
 MAV = mavlink2.MAVLink(None, 1, 1)
 
@@ -26,13 +27,13 @@ def wire(msg: Any) -> Any:
 
 
 def reading(msg: Any) -> Reading:
-    r = frames.decode(wire(msg))
+    r = decode(wire(msg))
     assert isinstance(r, Reading), r
     return r
 
 
 def dropped(msg: Any) -> str:
-    r = frames.decode(wire(msg))
+    r = decode(wire(msg))
     assert isinstance(r, Drop), r
     return r.reason
 
@@ -45,21 +46,21 @@ def test_attitude_fields_and_units() -> None:
 
 
 def test_frd_to_flu_flips_y_and_z() -> None:
-    assert frames.frd_to_flu((1.0, 2.0, 3.0)) == (1.0, -2.0, -3.0)
+    assert coords.frd_to_flu((1.0, 2.0, 3.0)) == (1.0, -2.0, -3.0)
     # Nose up in NED/FRD is a negative pitch about the platform's left-pointing y.
-    assert frames.euler_frd_to_flu((0.1, 0.2, 0.3)) == (0.1, -0.2, -0.3)
+    assert coords.euler_frd_to_flu((0.1, 0.2, 0.3)) == (0.1, -0.2, -0.3)
 
 
 def test_gravity_specific_force_signs() -> None:
     # Level: the seat pushes up, which is −z in FRD.
-    assert frames.gravity_specific_force((0.0, 0.0, 0.0)) == pytest.approx((0, 0, -G0_M_S2))
+    assert coords.gravity_specific_force((0.0, 0.0, 0.0)) == pytest.approx((0, 0, -G0_M_S2))
     # Nose up: part of the reaction to gravity points forward (pressed into the seat back).
-    f = frames.gravity_specific_force((0.0, math.radians(10), 0.0))
+    f = coords.gravity_specific_force((0.0, math.radians(10), 0.0))
     assert f[0] == pytest.approx(G0_M_S2 * math.sin(math.radians(10)))
     # Right wing down: the reaction points left (−y), up the slope.
-    f = frames.gravity_specific_force((math.radians(10), 0.0, 1.0))
+    f = coords.gravity_specific_force((math.radians(10), 0.0, 1.0))
     assert f[1] == pytest.approx(-G0_M_S2 * math.sin(math.radians(10)))
-    assert frames.frd_to_flu(frames.gravity_specific_force((0, 0, 0)))[2] > 0
+    assert coords.frd_to_flu(coords.gravity_specific_force((0, 0, 0)))[2] > 0
 
 
 angle = st.floats(-math.pi + 1e-3, math.pi - 1e-3)
@@ -68,20 +69,20 @@ pitch = st.floats(-1.5, 1.5)
 
 @given(angle, pitch, angle)
 def test_quaternion_and_euler_agree(roll: float, p: float, yaw: float) -> None:
-    q = frames.euler_to_quaternion(roll, p, yaw)
+    q = coords.euler_to_quaternion(roll, p, yaw)
     r = reading(MAV.attitude_quaternion_encode(10, *q, 0.0, 0.0, 0.0, [0, 0, 0, 0]))
     e = reading(MAV.attitude_encode(10, roll, p, yaw, 0.0, 0.0, 0.0))
     assert r.attitude_rad is not None and e.attitude_rad is not None
     # Compare rotations, not angles: near ±90° pitch roll and yaw trade off.
     v = (0.3, -0.5, 0.8)
-    assert frames.body_to_ned(r.attitude_rad, v) == pytest.approx(
-        frames.body_to_ned(e.attitude_rad, v), abs=1e-4)
+    assert coords.body_to_ned(r.attitude_rad, v) == pytest.approx(
+        coords.body_to_ned(e.attitude_rad, v), abs=1e-4)
 
 
 @given(angle, pitch, angle, st.tuples(st.floats(-10, 10), st.floats(-10, 10), st.floats(-10, 10)))
 def test_body_and_ned_rotations_are_inverse(roll: float, p: float, yaw: float,
                                             v: tuple[float, float, float]) -> None:
-    back = frames.ned_to_body((roll, p, yaw), frames.body_to_ned((roll, p, yaw), v))
+    back = coords.ned_to_body((roll, p, yaw), coords.body_to_ned((roll, p, yaw), v))
     assert back == pytest.approx(v, abs=1e-9)
 
 
@@ -96,14 +97,14 @@ def test_scaled_imu_converts_milli_g_and_mrad() -> None:
     r = reading(MAV.scaled_imu_encode(3000, 1000, -500, -1000, 100, 0, 0, 0, 0, 0))
     assert r.specific_force_m_s2 == pytest.approx((G0_M_S2, -G0_M_S2 / 2, -G0_M_S2))
     # 30 000 mrad/s is 30 rad/s, within a gyro's range; read as rad/s it would be absurd.
-    assert isinstance(frames.decode(wire(MAV.scaled_imu_encode(3000, 0, 0, -1000, 30000, 0, 0,
+    assert isinstance(decode(wire(MAV.scaled_imu_encode(3000, 0, 0, -1000, 30000, 0, 0,
                                                                0, 0, 0))), Reading)
     # 11 g in mG fits int16; it is absurd.
     assert dropped(MAV.scaled_imu_encode(3000, 0, 0, -11000, 0, 0, 0, 0, 0, 0)) == "absurd_accel"
 
 
 def test_sim_state_and_local_position() -> None:
-    q = frames.euler_to_quaternion(0.1, 0.05, 1.0)
+    q = coords.euler_to_quaternion(0.1, 0.05, 1.0)
     r = reading(MAV.sim_state_encode(*q, 0.1, 0.05, 1.0, 0.2, 0.0, -9.8, 0.01, 0.02, 0.03,
                                      47.0, 8.0, 500.0, 0.0, 0.0, 30.0, 1.0, -0.5))
     assert r.vehicle_time_s is None
@@ -117,10 +118,10 @@ def test_sim_state_and_local_position() -> None:
 
 def test_specific_force_from_velocity() -> None:
     # Constant velocity: only the reaction to gravity.
-    f = frames.specific_force_from_velocity((0, 0, 0), (10, 0, 0), (10, 0, 0), 0.1)
+    f = coords.specific_force_from_velocity((0, 0, 0), (10, 0, 0), (10, 0, 0), 0.1)
     assert f == pytest.approx((0, 0, -G0_M_S2))
     # Heading east, accelerating east at 2 m/s²: forward specific force 2.
-    f = frames.specific_force_from_velocity((0, 0, math.pi / 2), (0, 10, 0), (0, 10.2, 0), 0.1)
+    f = coords.specific_force_from_velocity((0, 0, math.pi / 2), (0, 10, 0), (0, 10.2, 0), 0.1)
     assert f == pytest.approx((2.0, 0.0, -G0_M_S2), abs=1e-9)
 
 
@@ -146,19 +147,19 @@ def test_specific_force_from_velocity() -> None:
 )
 def test_drop_reasons(build: Any, reason: str) -> None:
     assert dropped(build()) == reason
-    assert reason in frames.DROP_REASONS
+    assert reason in DROP_REASONS
 
 
 def test_limits_themselves_are_accepted() -> None:
-    assert isinstance(frames.decode(wire(MAV.attitude_encode(1, math.pi, 1.57, -math.pi,
+    assert isinstance(decode(wire(MAV.attitude_encode(1, math.pi, 1.57, -math.pi,
                                                              34.0, 0, 0))), Reading)
     f = 9.9 * G0_M_S2
-    assert isinstance(frames.decode(wire(MAV.highres_imu_encode(
+    assert isinstance(decode(wire(MAV.highres_imu_encode(
         1, 0, 0, -f, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))), Reading)
 
 
 def test_non_motion_messages_are_not_decoded() -> None:
-    assert frames.decode(wire(MAV.heartbeat_encode(1, 3, 0, 0, 4))) is None
+    assert decode(wire(MAV.heartbeat_encode(1, 3, 0, 0, 4))) is None
 
 
 # --- the autopilots' other message sets ----------------------------------------------------
@@ -192,7 +193,7 @@ def test_raw_imu_is_read_in_ardupilots_scaling() -> None:
     # refused...
     assert dropped(MAV.raw_imu_encode(1, 0, 0, -16384, 0, 0, 0, 0, 0, 0)) == "absurd_accel"
     # ...but at 4096 per g (±8 g) a plausible 4 g: why RAW_IMU ranks below the scaled IMUs.
-    assert isinstance(frames.decode(wire(MAV.raw_imu_encode(1, 0, 0, -4096, 0, 0, 0, 0, 0, 0))),
+    assert isinstance(decode(wire(MAV.raw_imu_encode(1, 0, 0, -4096, 0, 0, 0, 0, 0, 0))),
                       Reading)
 
 
@@ -203,7 +204,7 @@ def hil_state(t_us: int, q: Any, rates: Any = (0.0, 0.0, 0.0), v_cm_s: Any = (0,
 
 
 def test_hil_state_quaternion_attitude_rates_and_velocity() -> None:
-    q = frames.euler_to_quaternion(0.2, -0.1, 2.5)
+    q = coords.euler_to_quaternion(0.2, -0.1, 2.5)
     r = reading(hil_state(7_000_000, q, (0.01, -0.02, 0.3), (1234, -56, 78), (0, 0, 0)))
     assert r.message == "HIL_STATE_QUATERNION" and r.vehicle_time_s == pytest.approx(7.0)
     assert r.attitude_rad == pytest.approx((0.2, -0.1, 2.5), abs=1e-6)
@@ -259,7 +260,7 @@ def test_new_messages_drop_reasons(build: Any, reason: str) -> None:
 
 def test_unused_fields_do_not_drop() -> None:
     # AHRS2's altitude and position are not used, so not checked.
-    assert isinstance(frames.decode(wire(MAV.ahrs2_encode(0.1, 0, 0, math.nan, 0, 0))), Reading)
+    assert isinstance(decode(wire(MAV.ahrs2_encode(0.1, 0, 0, math.nan, 0, 0))), Reading)
 
 
 def _turned(att: tuple[float, float, float], w: tuple[float, float, float], dt: float
@@ -269,10 +270,10 @@ def _turned(att: tuple[float, float, float], w: tuple[float, float, float], dt: 
     angle = norm * dt
     axis = tuple(c / norm for c in w) if norm > 0 else (1.0, 0.0, 0.0)
     dq = (math.cos(angle / 2), *(math.sin(angle / 2) * c for c in axis))
-    q = frames.euler_to_quaternion(*att)
+    q = coords.euler_to_quaternion(*att)
     w0, x0, y0, z0 = q
     w1, x1, y1, z1 = dq
-    return frames.quaternion_to_euler(
+    return coords.quaternion_to_euler(
         w0 * w1 - x0 * x1 - y0 * y1 - z0 * z1,
         w0 * x1 + x0 * w1 + y0 * z1 - z0 * y1,
         w0 * y1 - x0 * z1 + y0 * w1 + z0 * x1,
@@ -290,15 +291,15 @@ def test_body_rates_between_recovers_a_constant_rate(roll: float, p: float, yaw:
     after = _turned((roll, p, yaw), w, dt)
     # (Euler angles near ±90° pitch carry ~1e-8 rad of rounding: 1e-5 rad/s is far below
     # any real error, which would be of the size of the rate.)
-    assert frames.body_rates_between((roll, p, yaw), after, dt) == pytest.approx(w, abs=1e-5)
+    assert coords.body_rates_between((roll, p, yaw), after, dt) == pytest.approx(w, abs=1e-5)
 
 
 def test_body_rates_between_examples() -> None:
     # Level, yawing right through ±π: r = +0.5 rad/s, not −(2π − 0.05)/0.1.
-    assert frames.body_rates_between((0, 0, math.pi - 0.025), (0, 0, -math.pi + 0.025), 0.1) \
+    assert coords.body_rates_between((0, 0, math.pi - 0.025), (0, 0, -math.pi + 0.025), 0.1) \
         == pytest.approx((0.0, 0.0, 0.5), abs=1e-9)
     # Nose up 30°, a yaw-angle rate ψ' shows as p = −ψ' sin θ, r = ψ' cos θ (body axes).
     th = math.radians(30)
-    w = frames.body_rates_between((0, th, 0.0), (0, th, 0.01), 0.1)
+    w = coords.body_rates_between((0, th, 0.0), (0, th, 0.01), 0.1)
     assert w == pytest.approx((-0.1 * math.sin(th), 0.0, 0.1 * math.cos(th)), abs=1e-5)
-    assert frames.body_rates_between((0.1, 0.2, 0.3), (0.1, 0.2, 0.3), 0.1) == (0.0, 0.0, 0.0)
+    assert coords.body_rates_between((0.1, 0.2, 0.3), (0.1, 0.2, 0.3), 0.1) == (0.0, 0.0, 0.0)
