@@ -74,16 +74,16 @@ test-vcan: install firmware
 test: firmware-test lint pytest test-vcan
 
 bench: install firmware
-	$(BIN)/stewart-hil bench --json $(OUT)/bench.json
+	$(BIN)/stewart-hil bench --json $(OUT)/bench.json --results docs/results.md
 
 # One hour simulated (at the bus budget's highest rate on the drives, 1 kHz on the twin)
 # and ten minutes of wall-clock time at 50 Hz: see docs/reliability.md.
 soak: install firmware
-	$(BIN)/stewart-hil soak --out $(OUT)/soak
+	$(BIN)/stewart-hil soak --out $(OUT)/soak --results docs/results.md
 
 # Every fault of issue 9 injected into a running trajectory: see docs/reliability.md.
 faults: install firmware
-	$(BIN)/stewart-hil faults --out $(OUT)/faults
+	$(BIN)/stewart-hil faults --out $(OUT)/faults --results docs/results.md
 
 # A longer libFuzzer run on the firmware's frame handler (the short one is in `make test`).
 fuzz: sysdeps

@@ -7,6 +7,7 @@ import json
 
 from hil.commands.inputs import config_and_platform, output_dir
 from hil.errors import EXIT_FAULT, EXIT_OK, InputError
+from lab import results as results_file
 from lab.faults.base import Result
 from lab.faults.harness import (
     SCENARIOS,
@@ -23,6 +24,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fast", action="store_true",
                    help="only the lockstep scenarios (seconds each; no subprocesses)")
     p.add_argument("--out", default="out/faults", help="output directory")
+    p.add_argument("--results", metavar="FILE.md",
+                   help="rewrite the faults table in this Markdown file (docs/results.md: the "
+                        "block 'faults', or 'faults --only A,B' for a subset)")
 
 
 def _line(r: Result) -> str:
@@ -43,6 +47,8 @@ def run(args: argparse.Namespace) -> int:
     if args.fast:
         names = [n for n in names if SCENARIOS[n][1]]
     out = output_dir(args.out)
+    if args.results:
+        results_file.check(args.results)
     results = []
     print(f"{'fault':<16} {'ok':<4} {'time to safe':>16}  {'violations/outside':<33} observed", flush=True)
     for name in names:
@@ -60,6 +66,12 @@ def run(args: argparse.Namespace) -> int:
     (out / "faults.json").write_text(json.dumps({"ok": ok, "scenarios": [r.as_dict() for r in results]},
                                                 indent=2) + "\n")
     (out / "faults.md").write_text(markdown(results))
+    if args.results:
+        only = ("" if names == list(SCENARIOS) else " --only " + ",".join(names))
+        done = results_file.write_blocks(args.results, {f"faults{only}": [
+            results_file.stamp(f"stewart-hil faults{only}"), "",
+            *markdown(results).splitlines()]})
+        print(f"faults: table written to {done}")
     ran = [r for r in results if r.skipped is None]
     print(f"faults: {sum(r.ok for r in ran)}/{len(ran)} checked out"
           f"{f', {len(results) - len(ran)} skipped' if len(ran) < len(results) else ''}; "

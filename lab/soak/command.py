@@ -11,6 +11,7 @@ from hil import realtime
 from hil.commands.inputs import config_and_platform, output_dir
 from hil.errors import EXIT_FAULT, EXIT_OK, InputError
 from hil.scheduler import check_rate
+from lab import results as results_file
 from lab.soak import report as soakreport
 from lab.soak.run import part_timeout_s, plan_parts, run_part, soak_ok
 from lab.soak.wall import run_wall_part
@@ -28,6 +29,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--only", metavar="A,B",
                    help="parts: sim-can, sim-twin, wall-spiral, wall-follow, wall-follow-hour")
     p.add_argument("--out", default="out/soak", help="output directory")
+    p.add_argument("--results", metavar="FILE.md",
+                   help="rewrite the soak table in this Markdown file (docs/results.md: the "
+                        "block 'soak', or 'soak --only A,B' for some parts)")
     p.add_argument("--table", nargs="+", metavar="SOAK_JSON",
                    help="run nothing: print the soak table (docs/results.md) from these soak.json files")
     p.add_argument("--rt-priority", type=int, default=50, metavar="N",
@@ -86,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
         print(soakreport.table(soakreport.load_parts(args.table)), end="")
         return EXIT_OK
     config, platform = config_and_platform(args)
+    if args.results:
+        results_file.check(args.results)
     for key in ("sim_s", "sim_rate", "wall_s", "wall_rate", "can_rate", "hour_s"):
         v = getattr(args, key)
         if key == "can_rate" and v is None:
@@ -121,5 +127,11 @@ def run(args: argparse.Namespace) -> int:
     ok = soak_ok(results)
     (out / "soak.json").write_text(json.dumps({"ok": ok, "parts": results}, indent=2) + "\n")
     (out / "soak.md").write_text(soakreport.table(results))
+    if args.results:
+        only = "" if not args.only else " --only " + ",".join(p.name for p in parts)
+        done = results_file.write_blocks(args.results, {f"soak{only}": [
+            results_file.stamp(f"stewart-hil soak{only}"), "",
+            *soakreport.table(results).splitlines()]})
+        print(f"soak: table written to {done}")
     print(f"soak {'passed' if ok else 'FAILED'}; wrote {out / 'soak.json'} and {out / 'soak.md'}")
     return EXIT_OK if ok else EXIT_FAULT
