@@ -142,6 +142,7 @@ class Runner:
         clock_name: str = "",
         on_tick: Callable[[int, float], None] | None = None,
         slim_telemetry: bool = False,
+        annotate: Callable[[dict[str, Any]], None] | None = None,
     ) -> None:
         self.config = config
         self.platform = platform
@@ -155,6 +156,8 @@ class Runner:
         self.clock_name = clock_name
         self.on_tick = on_tick  # test hook: called before each tick's work (e.g. inject a stall)
         self.slim_telemetry = slim_telemetry
+        # The command's own figures, added to the summary before it is written (once).
+        self.annotate = annotate
         self.guard = Guard(platform)
         self.mass = MassModel.from_config(config)
         self.faults: list[str] = []
@@ -413,6 +416,8 @@ class Runner:
         summary["resumes"] = {"after_stalls": resume.stalls, "ramp_delay_s": resume.delay_s}
         summary.update({f"sent_{k}": v for k, v in sent_lateness.summary_ms().items()})
         summary["gc"] = pauses.as_dict()
+        if self.annotate is not None:
+            self.annotate(summary)
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

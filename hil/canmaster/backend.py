@@ -133,7 +133,7 @@ class CanBackend(Backend):
         log_path = options.get_str("can_log")
         self.log_path = check_log_path(log_path) if log_path else None
         rate = options.get("rate_hz")
-        self._rate_hint: float | None = float(rate) if rate is not None else None
+        self._rate_hz: float | None = float(rate) if rate is not None else None
         self.ids = list(self.cfg.node_ids)
         self.legs = len(self.ids)
         self.network: MasterNetwork | None = None
@@ -172,14 +172,17 @@ class CanBackend(Backend):
     # -- the tick period ------------------------------------------------------------------
     @property
     def period_s(self) -> float:
-        rate = self._rate_hint or self.config.scheduler.rate_hz
+        rate = self._rate_hz or self.config.scheduler.rate_hz
         return 1.0 / rate
 
     def latency_s(self, period_s: float) -> float:
         """See :func:`hil.canmaster.localdrives.latency_s`; external drives are taken to
         move the lead-screw model's servo."""
-        if self.state is State.CLOSED and self._rate_hint is None:
-            self._rate_hint = 1.0 / period_s  # the run loop asks before connect: its rate
+        if abs(period_s - self.period_s) > 1e-9 * self.period_s:
+            # One route for the rate: the option the backend was made with, which its cycle,
+            # its drives' time-outs and the bus budget all follow.
+            raise BackendError(f"can: the run ticks at {1 / period_s:g} Hz but this backend was made "
+                               f"for {1 / self.period_s:g} Hz (backend option rate_hz)")
         if self.cfg.drive_lag_s is not None:
             return period_s + float(self.cfg.drive_lag_s)  # the user's drives, as measured
         plant = self.plant if self.plant is not None else self.options.get("plant")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from collections.abc import Callable
@@ -183,33 +182,35 @@ def run(args: argparse.Namespace) -> int:
         backend = create_backend(args.backend, config, platform, options)
         progress = Progress("follow", getattr(args, "quiet", False))
         flag = StopFlag()
+
+        def annotate(s: dict[str, Any]) -> None:
+            s["connection"] = connection
+            s["realtime"] = rt
+            s["feed"] = feed.summary()
+            if feed.record is not None:
+                s["record"] = feed.record.summary()
+            s["cue"] = cue.summary()
+            motion = motions[0] if motions else None
+            follower = motion.follower if motion is not None else None
+            s["follower"] = None if follower is None else {
+                "jumps": follower.jumps,
+                "clamped": follower.clamped,
+                "braked": follower.braked,
+                "mode_counts": dict(follower.mode_counts),
+                "ticks": follower.ticks,
+            }
+            s["follow"] = motion.summary() if motion is not None else None
+            if s["feed"]["source"] is None:
+                s["events"].append("no vehicle heartbeat seen: the platform held neutral")
+
         with stop_on_signals(flag):
             runner = Runner(config, platform, backend, clock, factory, rate_hz=rate,
                             out_dir=out_dir, stop=flag, progress=progress, clock_name=args.clock,
-                            slim_telemetry=getattr(args, "telemetry", "full") == "slim")
+                            slim_telemetry=getattr(args, "telemetry", "full") == "slim",
+                            annotate=annotate)
             result = runner.run()
         progress.done()
-        s = result.summary
-        s["connection"] = connection
-        s["realtime"] = rt
-        s["feed"] = feed.summary()
-        if feed.record is not None:
-            s["record"] = feed.record.summary()
-    s["cue"] = cue.summary()
-    motion = motions[0] if motions else None
-    follower = motion.follower if motion is not None else None
-    s["follower"] = None if follower is None else {
-        "jumps": follower.jumps,
-        "clamped": follower.clamped,
-        "braked": follower.braked,
-        "mode_counts": dict(follower.mode_counts),
-        "ticks": follower.ticks,
-    }
-    s["follow"] = motion.summary() if motion is not None else None
-    if s["feed"]["source"] is None:
-        s["events"].append("no vehicle heartbeat seen: the platform held neutral")
-    if out_dir is not None:
-        (out_dir / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
+    s = result.summary
 
     raise_if_refused(s, result.exit_code)
     print(f"follow {connection} on {args.backend} ({s['cue']['dof']}-DOF):")

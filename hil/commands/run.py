@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -69,16 +69,18 @@ def run_trajectory(
     backend = create_backend(args.backend, config, platform, options)
     progress = Progress(label or name, getattr(args, "quiet", False))
     flag = StopFlag()
+
+    def annotate(summary: dict[str, Any]) -> None:
+        summary["trajectory"] = name
+        summary["realtime"] = rt
+
     with stop_on_signals(flag):
         runner = Runner(config, platform, backend, make_clock(args.clock), source, rate_hz=rate,
                         out_dir=out_dir, stop=flag, progress=progress, clock_name=args.clock,
-                            slim_telemetry=getattr(args, "telemetry", "full") == "slim")
+                        slim_telemetry=getattr(args, "telemetry", "full") == "slim",
+                        annotate=annotate)
         result = runner.run()
     progress.done()
-    result.summary["trajectory"] = name
-    result.summary["realtime"] = rt
-    if out_dir is not None:
-        (out_dir / "summary.json").write_text(json.dumps(result.summary, indent=2) + "\n")
     return result
 
 
