@@ -263,7 +263,10 @@ def listen(feed: MavlinkFeed, proc: subprocess.Popen[bytes]) -> None:
 
 @pytest.mark.parametrize("extra", [[], ["--quaternion", "--no-imu", "--system-id", "7"]])
 def test_feed_sim_publishes_as_a_vehicle(extra: list[str]) -> None:
-    with MavlinkFeed("udpin:127.0.0.1:0", MavlinkConfig(), clock=time.monotonic) as feed:
+    # What goes out, not the feed's health: beside busy loops this listener was once held
+    # past the 0.5 s loss time-out (a loss event, no sample lost). 5 s here.
+    cfg = MavlinkConfig(loss_timeout_s=5.0)
+    with MavlinkFeed("udpin:127.0.0.1:0", cfg, clock=time.monotonic) as feed:
         addr = feed.local_address
         assert addr is not None
         proc = feed_sim(addr[1], "--profile", "turns", "--duration", "2", *extra)
