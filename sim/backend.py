@@ -6,21 +6,23 @@ The physics never runs ahead of command time, so whether the run loop paces
 the ticks in real time or as fast as it can (``--clock sim``), simulated time
 is command time (to within one physics step, without drift).
 
-Options (``BackendOptions``): ``gui`` (bool, PyBullet's window; needs a
-display), ``snapshot_dir`` (str: PNG pictures at enable and disable),
-``physics_hz`` (float, overrides ``[sim] physics_hz``).
+Options (:class:`SimOptions`): ``gui`` (PyBullet's window; needs a display),
+``snapshot_dir`` (PNG pictures at enable and disable), ``physics_hz`` (overrides
+``[sim] physics_hz``), ``rate_hz`` (the run's tick rate).
 """
 
 from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from hil.backends.base import Backend, BackendOptions, Feedback, Setpoint, State
+from hil.backends.base import Backend, Feedback, Setpoint, State, option_flag, option_number, options_from
 from hil.config import Config
 from hil.errors import BackendError
 from hil.geometry import Platform
@@ -31,18 +33,20 @@ from sim.twin import Twin
 log = logging.getLogger(__name__)
 
 
-_TRUE = ("1", "true", "yes", "on")
-_FALSE = ("0", "false", "no", "off", "")
+@dataclass(frozen=True)
+class SimOptions:
+    gui: bool = False
+    snapshot_dir: str | None = None
+    physics_hz: float | None = None  # None: [sim] physics_hz
+    rate_hz: float | None = None  # None: [scheduler] rate_hz
+    clock: str = "wall"  # given to every backend by the run commands; the twin follows command time
 
-
-def _flag(value: Any, key: str) -> bool:
-    if value is None:
-        return False
-    if isinstance(value, bool):
-        return value
-    if isinstance(value, str) and value.lower() in _TRUE + _FALSE:
-        return value.lower() in _TRUE
-    raise BackendError(f"sim option {key}={value!r}: must be true or false")
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "gui", option_flag("sim", "gui", self.gui))
+        for key in ("physics_hz", "rate_hz"):
+            v = getattr(self, key)
+            if v is not None:
+                object.__setattr__(self, key, option_number("sim", key, v))
 
 
 class SimBackend(Backend):
@@ -50,22 +54,15 @@ class SimBackend(Backend):
 
     name = "sim"
 
-    def __init__(self, config: Config, platform: Platform, options: BackendOptions) -> None:
+    def __init__(self, config: Config, platform: Platform,
+                 options: Mapping[str, Any] | SimOptions = SimOptions()) -> None:
         self.config = config
         self.platform = platform
-        self.gui = _flag(options.get("gui"), "gui")
-        snap = options.get_str("snapshot_dir")
-        self.snapshot_dir = Path(snap) if snap else None
-        hz = options.get("physics_hz")
-        try:
-            self.physics_hz = float(hz) if hz is not None else float(config.sim.physics_hz)
-        except (TypeError, ValueError):
-            raise BackendError(f"sim option physics_hz={hz!r}: must be a number (Hz)") from None
-        rate = options.get("rate_hz")  # the run's tick rate, when it is not the config's
-        try:
-            self.period_s = 1.0 / (float(rate) if rate is not None else config.scheduler.rate_hz)
-        except (TypeError, ValueError, ZeroDivisionError):
-            raise BackendError(f"sim option rate_hz={rate!r}: must be a number > 0 (Hz)") from None
+        self.options = opts = options_from(SimOptions, self.name, options)
+        self.gui = opts.gui
+        self.snapshot_dir = Path(opts.snapshot_dir) if opts.snapshot_dir else None
+        self.physics_hz = opts.physics_hz if opts.physics_hz is not None else float(config.sim.physics_hz)
+        self.period_s = 1.0 / (opts.rate_hz if opts.rate_hz is not None else config.scheduler.rate_hz)
         self.twin: Twin | None = None
         self.shaper: CommandShaper | None = None
         self._offset_s: float | None = None  # command time minus physics time

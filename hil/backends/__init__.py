@@ -28,9 +28,12 @@ REGISTRY: dict[str, str] = {
 
 
 def create_backend(
-    name: str, config: Config, platform: Platform, options: Mapping[str, Any] | None = None
+    name: str, config: Config, platform: Platform, options: Mapping[str, Any] | None = None,
+    **hooks: Any,
 ) -> Backend:
-    """Construct the named backend (not yet connected)."""
+    """Construct the named backend (not yet connected). ``options`` become the backend's
+    typed options (an unknown one refused in one line); ``hooks`` are what tests and the
+    lab inject (the can backend's ``plant``, ``drive_bus_wrap``)."""
     target = REGISTRY.get(name)
     if target is None:
         raise InputError(f"unknown backend {name!r}; allowed: {', '.join(REGISTRY)}")
@@ -40,5 +43,5 @@ def create_backend(
     except ModuleNotFoundError as exc:
         raise InputError(f"backend {name!r} is not available: {exc}") from None
     cls = getattr(module, cls_name)
-    backend: Backend = cls(config, platform, BackendOptions(dict(options or {})))
+    backend: Backend = cls(config, platform, BackendOptions(dict(options or {})), **hooks)
     return backend

@@ -4,14 +4,15 @@ that owns every backend's lifecycle."""
 from __future__ import annotations
 
 import abc
+import dataclasses
 import enum
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import TracebackType
-from typing import Any
+from typing import Any, TypeVar
 
-from hil.errors import BackendError, DriveFault
+from hil.errors import BackendError, DriveFault, InputError
 
 
 @dataclass(frozen=True)
@@ -40,11 +41,53 @@ class Feedback:
 
 
 class BackendOptions(dict[str, Any]):
-    """Backend-specific options from the command line (``interface``, ``gui``...)."""
+    """Backend options as the command line gives them (``interface``, ``gui``...): each
+    backend turns them into its own typed, frozen options (:func:`options_from`)."""
 
     def get_str(self, key: str, default: str | None = None) -> str | None:
         v = self.get(key, default)
         return None if v is None else str(v)
+
+
+_TRUE = ("1", "true", "yes", "on")
+_FALSE = ("0", "false", "no", "off")
+
+OptionsT = TypeVar("OptionsT")
+
+
+def option_flag(backend: str, key: str, value: object) -> bool:
+    """A flag option: a bool, or its text (``--can-opt``-style strings)."""
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, str) and value.lower() in _TRUE + _FALSE:
+        return value.lower() in _TRUE
+    raise InputError(f"{backend} option {key}={value!r}: must be true or false")
+
+
+def option_number(backend: str, key: str, value: object, *, positive: bool = True) -> float:
+    """A number option (Hz, ...): finite, and > 0 unless told otherwise."""
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        v = math.nan
+    if not math.isfinite(v) or (positive and v <= 0):
+        raise InputError(f"{backend} option {key}={value!r}: must be a number"
+                         + (" > 0" if positive else ""))
+    return v
+
+
+def options_from(cls: type[OptionsT], backend: str, given: Mapping[str, Any] | OptionsT) -> OptionsT:
+    """``cls`` (a backend's frozen options dataclass) from ``given``; an option it does not
+    have is refused in one line naming those it has."""
+    if isinstance(given, cls):
+        return given
+    assert isinstance(given, Mapping)
+    names = [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
+    unknown = sorted(set(given) - set(names))
+    if unknown:
+        raise InputError(f"{backend}: unknown backend option {unknown[0]!r}; allowed: "
+                         f"{', '.join(sorted(names))}")
+    return cls(**{k: v for k, v in given.items() if v is not None})
 
 
 class State(enum.Enum):

@@ -7,23 +7,44 @@ saturate as a real servo would, so tracking error and latency are not zero.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
-from hil.backends.base import Backend, BackendOptions, Feedback, Setpoint, State
+from hil.backends.base import Backend, Feedback, Setpoint, State, option_number, options_from
 from hil.config import Config
+from hil.errors import InputError
 from hil.geometry import Platform
+
+
+@dataclass(frozen=True)
+class MirrorOptions:
+    start_stroke_m: tuple[float, ...] = (0.0,) * 6  # where the legs are at connect
+    # Given to every backend by the run commands; the mirror needs neither.
+    clock: str = "wall"
+    rate_hz: float | None = None
+
+    def __post_init__(self) -> None:
+        start = tuple(float(v) for v in self.start_stroke_m)
+        if len(start) != 6 or not all(math.isfinite(v) for v in start):
+            raise InputError(f"mirror option start_stroke_m={self.start_stroke_m!r}: must be six "
+                             "finite strokes")
+        object.__setattr__(self, "start_stroke_m", start)
+        if self.rate_hz is not None:
+            object.__setattr__(self, "rate_hz", option_number("mirror", "rate_hz", self.rate_hz))
 
 
 class MirrorBackend(Backend):
     name = "mirror"
 
-    def __init__(self, config: Config, platform: Platform, options: BackendOptions) -> None:
+    def __init__(self, config: Config, platform: Platform,
+                 options: Mapping[str, Any] | MirrorOptions = MirrorOptions()) -> None:
+        self.options = options_from(MirrorOptions, self.name, options)
         act = config.actuator
         self._tau = act.time_constant_s
         self._vmax = act.max_speed_m_s
         self._stroke = act.stroke_m
-        start = options.get("start_stroke_m")
-        self._x = [float(v) for v in start] if start is not None else [0.0] * 6
+        self._x = list(self.options.start_stroke_m)
         self._target = list(self._x)
         self._t = 0.0
         self._writes = 0

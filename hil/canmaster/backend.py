@@ -10,14 +10,9 @@ SYNC, then six TPDOs). A fault of any kind quick-stops all six drives before
 off, NMT stop. The master produces its heartbeat all along; a master that dies
 leaves the drives to their heartbeat consumers, which stop them.
 
-Options: ``interface``, ``channel``, ``bitrate``, ``can_log`` (FILE: .asc, .blf,
-.log), ``drives`` ("inprocess" | "external"), ``twin`` (bool), ``clock``
-("wall" | "sim": lockstep, the backend steps the in-process drives), and
-``rate_hz``; with the twin, ``gui`` (bool: PyBullet's window, needs a display) and
-``snapshot_dir`` (``twin_start.png`` at enable, ``twin_end.png`` at disable). The
-bench passes ``beyond_bus_budget``; tests may also pass ``plant`` (a firmware_proto Plant),
-``start_stroke_m``, ``drive_bus_wrap`` (a callable around the drives' bus) and
-``peer_in_process`` (external drives that share this process, on the virtual bus).
+Options: :class:`CanOptions`. Test hooks come by the constructor: ``plant`` (a
+firmware_proto Plant for the in-process drives) and ``drive_bus_wrap`` (a callable
+around the drives' bus, to lose or delay frames).
 """
 
 from __future__ import annotations
@@ -27,14 +22,15 @@ import logging
 import math
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import can
 import canopen
 import numpy as np
 
-from hil.backends.base import Backend, BackendOptions, Feedback, Setpoint, State
+from hil.backends.base import Backend, Feedback, Setpoint, State, option_flag, option_number, options_from
 from hil.canmaster import bringup, busload, frames, power
 from hil.canmaster import objects as od
 from hil.canmaster.bus import (
@@ -59,15 +55,45 @@ from hil.workspace import check_pose
 
 log = logging.getLogger(__name__)
 
-_TRUE = ("1", "true", "yes", "on")
 _SWITCH_INTERVAL_S = 0.0002
 _DRAIN_LIMIT = 256  # frames taken at most before a tick: a flood must not hold the cycle
 
 
-def _flag(value: Any) -> bool:
-    if isinstance(value, str):
-        return value.lower() in _TRUE
-    return bool(value)
+@dataclass(frozen=True)
+class CanOptions:
+    """The ``can`` backend's options (the command line's ``--interface``, ``--drives``...)."""
+
+    interface: str | None = None  # None: python-can's config, then [can]
+    channel: str | None = None
+    bitrate: int | str | None = None
+    can_opts: Mapping[str, Any] | None = None  # --can-opt KEY=VALUE, passed to python-can
+    can_log: str | None = None  # FILE: .asc, .blf, .log
+    drives: str | None = None  # "inprocess" | "external"; None: in-process on the virtual bus
+    twin: bool = False  # the drives move the PyBullet twin
+    gui: bool = False  # with the twin: PyBullet's window (needs a display)
+    snapshot_dir: str | None = None  # with the twin: twin_start.png, twin_end.png
+    clock: str = "wall"  # "sim": lockstep, the backend steps the in-process drives
+    rate_hz: float | None = None  # the run's tick rate; None: [scheduler] rate_hz
+    start_stroke_m: tuple[float, ...] | None = None  # where the in-process drives start
+    beyond_bus_budget: bool = False  # the software bench: past what a real bus carries
+    peer_in_process: bool = False  # external drives that share this process (virtual bus)
+
+    def __post_init__(self) -> None:
+        for key in ("twin", "gui", "beyond_bus_budget", "peer_in_process"):
+            object.__setattr__(self, key, option_flag("can", key, getattr(self, key)))
+        if self.clock not in ("wall", "sim"):
+            raise InputError(f"can: clock {self.clock!r}: must be wall or sim")
+        if self.drives is not None and self.drives not in ("inprocess", "external"):
+            raise InputError(f"can: --drives {self.drives!r}: must be inprocess or external")
+        if self.rate_hz is not None:
+            object.__setattr__(self, "rate_hz", option_number("can", "rate_hz", self.rate_hz))
+        if self.start_stroke_m is not None:
+            object.__setattr__(self, "start_stroke_m", tuple(float(v) for v in self.start_stroke_m))
+
+    def bus(self) -> dict[str, Any]:
+        """What :func:`resolve_settings` reads."""
+        return {"interface": self.interface, "channel": self.channel, "bitrate": self.bitrate,
+                "can_opts": self.can_opts}
 
 
 def condense(missing: dict[str, list[int]]) -> list[str]:
@@ -90,32 +116,31 @@ def condense(missing: dict[str, list[int]]) -> list[str]:
 class CanBackend(Backend):
     name = "can"
 
-    def __init__(self, config: Config, platform: Platform, options: BackendOptions) -> None:
+    def __init__(self, config: Config, platform: Platform,
+                 options: Mapping[str, Any] | CanOptions = CanOptions(), *,
+                 plant: Any = None, drive_bus_wrap: Callable[[can.BusABC], Any] | None = None) -> None:
         self.config = config
         self.platform = platform
         self.cfg = config.can
-        self.options = options
-        self.settings = resolve_settings(self.cfg, options)
-        clock = options.get_str("clock", "wall") or "wall"
-        if clock not in ("wall", "sim"):
-            raise InputError(f"can: clock {clock!r}: must be wall or sim")
-        drives = options.get_str("drives") or ("inprocess" if self.settings.interface == "virtual"
-                                               else "external")
-        if drives not in ("inprocess", "external"):
-            raise InputError(f"can: --drives {drives!r}: must be inprocess or external")
+        self.options = opts = options_from(CanOptions, self.name, options)
+        self._plant_hook = plant
+        self._drive_bus_wrap = drive_bus_wrap
+        self.settings = resolve_settings(self.cfg, opts.bus())
+        clock = opts.clock
+        drives = opts.drives or ("inprocess" if self.settings.interface == "virtual" else "external")
         # With external drives, --twin says they move the twin (stewart-hil servos --twin):
         # the master cannot see it, but the legs' lag behind a command depends on it.
-        self.twin = _flag(options.get("twin", False))
+        self.twin = opts.twin
         if drives == "external" and clock == "sim":
             raise InputError("can: --clock sim steps the drives itself: it needs --drives inprocess")
         if (drives == "external" and self.settings.interface == "virtual"
-                and not _flag(options.get("peer_in_process", False))):
+                and not opts.peer_in_process):
             raise InputError("can: the virtual interface is in-process only; external drives need "
                              "udp_multicast, socketcan or a real adapter")
-        self.gui = _flag(options.get("gui", False))
+        self.gui = opts.gui
         if self.gui and not self.twin:
             raise InputError("can: --gui shows the twin: it needs --twin")
-        self.snapshot_dir = options.get_str("snapshot_dir") if self.twin else None
+        self.snapshot_dir = opts.snapshot_dir if self.twin else None
         if drives == "external" and (self.gui or self.snapshot_dir):
             raise InputError("can: --gui and --snapshot show the twin in this process; with "
                              "--drives external it runs in the drives' (stewart-hil servos --twin)")
@@ -130,10 +155,8 @@ class CanBackend(Backend):
                              "drives of your own; use --drives external")
         self.lockstep = clock == "sim"
         self.clock_name = clock
-        log_path = options.get_str("can_log")
-        self.log_path = check_log_path(log_path) if log_path else None
-        rate = options.get("rate_hz")
-        self._rate_hz: float | None = float(rate) if rate is not None else None
+        self.log_path = check_log_path(opts.can_log) if opts.can_log else None
+        self._rate_hz = opts.rate_hz
         self.ids = list(self.cfg.node_ids)
         self.legs = len(self.ids)
         self.network: MasterNetwork | None = None
@@ -185,7 +208,7 @@ class CanBackend(Backend):
                                f"for {1 / self.period_s:g} Hz (backend option rate_hz)")
         if self.cfg.drive_lag_s is not None:
             return period_s + float(self.cfg.drive_lag_s)  # the user's drives, as measured
-        plant = self.plant if self.plant is not None else self.options.get("plant")
+        plant = self.plant if self.plant is not None else self._plant_hook
         return latency_s(self.config, plant, self.twin, period_s)
 
     def budget(self) -> busload.BusBudget:
@@ -197,7 +220,7 @@ class CanBackend(Backend):
         b = self.budget()
         # The software bench measures the master beyond what a real bus could carry (the
         # virtual bus has no bit rate); it says so in its figures.
-        if not b.ok and not _flag(self.options.get("beyond_bus_budget", False)):
+        if not b.ok and not self.options.beyond_bus_budget:
             raise InputError(f"can: rate refused: {b.line()}")
         step = self.config.actuator.max_speed_m_s * self.period_s
         if step >= self.cfg.following_error_window_m:
@@ -319,9 +342,8 @@ class CanBackend(Backend):
         if self.drives == "inprocess":
             self.local = LocalDrives(
                 self.config, self.platform, self.settings, self.ids, twin=self.twin, gui=self.gui,
-                snapshot_dir=self.snapshot_dir, plant=self.options.get("plant"),
-                start_stroke_m=self.options.get("start_stroke_m"),
-                bus_wrap=self.options.get("drive_bus_wrap"))
+                snapshot_dir=self.snapshot_dir, plant=self._plant_hook,
+                start_stroke_m=self.options.start_stroke_m, bus_wrap=self._drive_bus_wrap)
         if self.lockstep:
             # One thread: the cycle steps the drives and drains the bus; in between, every
             # frame sent (SDO, NMT) is answered at once, so the bring-up takes no wall time

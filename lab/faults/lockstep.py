@@ -67,11 +67,10 @@ class Lockstep:
             return self.tap
 
         opts: dict[str, Any] = {"interface": "virtual", "channel": self.channel, "clock": self.clock_name,
-                                "drives": "inprocess", "rate_hz": rate, "drive_bus_wrap": wrap,
+                                "drives": "inprocess", "rate_hz": rate,
                                 "can_log": str(self.out / "can.log")}
-        if self.plant is not None:
-            opts["plant"] = self.plant
-        self.backend = create_backend("can", self.config, self.platform, opts)
+        self.backend = create_backend("can", self.config, self.platform, opts, drive_bus_wrap=wrap,
+                                      plant=self.plant)
         self.clock = SteppedClock() if self.clock_name == "sim" else WallClock()
         period = 1.0 / rate
 

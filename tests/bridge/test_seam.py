@@ -6,6 +6,7 @@ fault, close twice); each registered backend then goes through the same table of
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import uuid
 from collections.abc import Iterator
@@ -15,7 +16,7 @@ import pytest
 from hil.backends import REGISTRY, create_backend
 from hil.backends.base import Backend, Feedback, Setpoint, State
 from hil.config import Config
-from hil.errors import BackendError, DriveFault
+from hil.errors import BackendError, DriveFault, InputError
 from hil.geometry import Platform
 
 START = (0.05,) * 6
@@ -121,7 +122,7 @@ def test_a_drive_fault_leaves_it_faulted_and_disable_still_walks_down() -> None:
 @pytest.fixture(params=sorted(REGISTRY))
 def each_backend(request: pytest.FixtureRequest, config: Config,
                  platform: Platform) -> Iterator[Backend]:
-    options: dict[str, object] = {"start_stroke_m": START}
+    options: dict[str, object] = {} if request.param == "sim" else {"start_stroke_m": START}
     if request.param == "can":
         options.update(channel=f"seam-{uuid.uuid4().hex[:8]}", clock="sim")
     b = create_backend(request.param, config, platform, options)
@@ -155,3 +156,19 @@ def test_every_backend_refuses_the_same_calls_in_the_same_words(each_backend: Ba
     b.close()
     b.close()
     assert b.state is State.CLOSED
+
+
+@pytest.mark.parametrize("name", sorted(REGISTRY))
+def test_every_backend_takes_typed_options_and_refuses_an_unknown_one(
+        name: str, config: Config, platform: Platform) -> None:
+    with pytest.raises(InputError) as err:
+        create_backend(name, config, platform, {"rate_hz": 50.0, "colour": "red"})
+    assert str(err.value).startswith(f"{name}: unknown backend option 'colour'; allowed: ")
+    assert "rate_hz" in str(err.value) and "\n" not in str(err.value)
+    with pytest.raises(InputError, match=rf"^{name} option rate_hz='fast': must be a number > 0$"):
+        create_backend(name, config, platform, {"rate_hz": "fast"})
+    b = create_backend(name, config, platform, {"rate_hz": 100.0, "clock": "sim"} if name == "can"
+                       else {"rate_hz": 100.0})
+    assert dataclasses.is_dataclass(b.options) and b.options.rate_hz == 100.0  # type: ignore[attr-defined]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        b.options.rate_hz = 50.0  # type: ignore[attr-defined,misc]

@@ -27,9 +27,11 @@ def backend_factory(config: Config, platform: Platform, channel: str) -> Iterato
     made: list[CanBackend] = []
 
     def make(cfg: Config | None = None, **options: Any) -> CanBackend:
+        # The test hooks go to the constructor; the rest are the backend's options.
+        hooks = {k: options.pop(k) for k in ("plant", "drive_bus_wrap") if k in options}
         opts: dict[str, Any] = {"channel": channel, "clock": "sim"}
         opts.update(options)
-        b = CanBackend(cfg or config, platform, BackendOptions(opts))
+        b = CanBackend(cfg or config, platform, BackendOptions(opts), **hooks)
         made.append(b)
         return b
 

@@ -260,8 +260,8 @@ def test_garbage_and_stray_frames_do_not_disturb(backend_factory: Callable[..., 
 
 
 def test_fault_through_the_run_loop(config: Config, platform: Platform, channel: str) -> None:
-    b = CanBackend(config, platform, BackendOptions({"channel": channel, "clock": "sim",
-                                                     "plant": _stalled_plant(2)}))
+    b = CanBackend(config, platform, BackendOptions({"channel": channel, "clock": "sim"}),
+                   plant=_stalled_plant(2))
     traj = library.build("test2", config, platform)
 
     def source(start: np.ndarray) -> PlannedMotion:

@@ -204,8 +204,8 @@ def backend(channel: str, wires: list[Wire], stray: can.BusABC, **wire: Any) -> 
         wires.append(Wire(bus, stray, **wire))
         return wires[0]
 
-    return CanBackend(CONFIG, PLATFORM, BackendOptions(
-        {"channel": channel, "clock": "sim", "drive_bus_wrap": wrap}))
+    return CanBackend(CONFIG, PLATFORM, BackendOptions({"channel": channel, "clock": "sim"}),
+                      drive_bus_wrap=wrap)
 
 
 def run_ticks(b: CanBackend, bursts: list[list[can.Message]], wire: Wire | None) -> bool:

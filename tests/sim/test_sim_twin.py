@@ -13,7 +13,7 @@ import pytest
 from hil.backends import create_backend
 from hil.backends.base import BackendOptions, Setpoint
 from hil.config import Config
-from hil.errors import BackendError
+from hil.errors import BackendError, InputError
 from hil.geometry import Platform
 from hil.kinematics import inverse_kinematics
 from hil.statics import MassModel, static_leg_forces
@@ -241,8 +241,10 @@ def test_backend_lifecycle_and_errors(leg_config: Config, leg_platform: Platform
     with pytest.raises(BackendError, match="display"):
         gui.connect()
     gui.close()
-    with pytest.raises(BackendError, match="physics_hz"):
+    with pytest.raises(InputError, match=r"^sim option physics_hz='fast': must be a number > 0$"):
         SimBackend(leg_config, leg_platform, BackendOptions(physics_hz="fast"))
+    with pytest.raises(InputError, match=r"^sim: unknown backend option 'channel'; allowed: clock, gui, "):
+        SimBackend(leg_config, leg_platform, BackendOptions(channel="can0"))
     with pytest.raises(BackendError, match="physics rate"):
         SimBackend(leg_config, leg_platform, BackendOptions(physics_hz=10.0)).connect()
 
