@@ -44,6 +44,7 @@ from hil.canmaster.bus import (
 from hil.canmaster.cycle import CODE_COMMUNICATION, Cycle, CycleFault
 from hil.canmaster.heartbeat import MasterHeartbeat
 from hil.canmaster.localdrives import LocalDrives, latency_s
+from hil.canmaster.lockstep import LockstepBus
 from hil.canmaster.plan import Identity
 from hil.canmaster.units import OWN_UNITS, LegUnits
 from hil.canmaster.watch import TpdoPolicy
@@ -161,6 +162,7 @@ class CanBackend(Backend):
         self.legs = len(self.ids)
         self.network: MasterNetwork | None = None
         self.cycle: Cycle | None = None
+        self.lockstep_bus: LockstepBus | None = None  # the master's bus, in lockstep
         self.local: LocalDrives | None = None  # the drives, when they are in-process
         self._heartbeat: MasterHeartbeat | None = None
         self._switch_interval: float | None = None
@@ -245,7 +247,8 @@ class CanBackend(Backend):
         bringup.start_nodes(self.network, self.cycle,
                             max(1.0, 3 * self.cfg.heartbeat_period_s + self.cfg.sdo_timeout_s))
         self.cycle.watch_heartbeat_state = True
-        self.network.after_send = None  # from here on the cycle steps the drives itself
+        if self.lockstep_bus is not None:
+            self.lockstep_bus.answer_sends = False  # from here on the cycle steps the drives itself
         self._bringup_s = time.monotonic() - t0
 
     def _configure_all(self) -> None:
@@ -320,7 +323,18 @@ class CanBackend(Backend):
         if self.log_path is not None:
             self._log = TrafficLog(self.log_path,
                                    clock=self._drive_time if self.lockstep else None)
-        bus = open_bus(s)
+        bus: can.BusABC = open_bus(s)
+        if self.drives == "inprocess":
+            self.local = LocalDrives(
+                self.config, self.platform, self.settings, self.ids, twin=self.twin, gui=self.gui,
+                snapshot_dir=self.snapshot_dir, plant=self._plant_hook,
+                start_stroke_m=self.options.start_stroke_m, bus_wrap=self._drive_bus_wrap)
+        if self.lockstep:
+            # One thread: the cycle lets the drives' time pass on the bus and drains it; until
+            # the run, every frame sent (SDO, NMT) is answered at once, so the bring-up takes
+            # no wall time and leaves the drives in the same state every run.
+            assert self.local is not None
+            bus = self.lockstep_bus = LockstepBus(bus, self.local)
         self.network = net = MasterNetwork(bus, self._log)
         nodes: dict[int, canopen.RemoteNode] = {}
         for n in self.ids:
@@ -339,18 +353,7 @@ class CanBackend(Backend):
                            tpdo_timeout_s=tpdo_timeout, policy=policy)
         for n in self.ids:
             self.cycle.target_limits[n] = self._units[n].span(0.0, self.config.actuator.stroke_m)
-        if self.drives == "inprocess":
-            self.local = LocalDrives(
-                self.config, self.platform, self.settings, self.ids, twin=self.twin, gui=self.gui,
-                snapshot_dir=self.snapshot_dir, plant=self._plant_hook,
-                start_stroke_m=self.options.start_stroke_m, bus_wrap=self._drive_bus_wrap)
         if self.lockstep:
-            # One thread: the cycle steps the drives and drains the bus; in between, every
-            # frame sent (SDO, NMT) is answered at once, so the bring-up takes no wall time
-            # and leaves the drives in the same state every run.
-            self.cycle.stepper = self._step_drives
-            self.cycle.pump = self._pump
-            net.after_send = self._answer_now
             return
         if self.group is not None and self._switch_interval is None:
             # Master, receiver and drives share one interpreter: at CPython's default 5 ms
@@ -363,22 +366,9 @@ class CanBackend(Backend):
         self._heartbeat = MasterHeartbeat(self.cycle, self.cfg.heartbeat_period_s)
         self._heartbeat.start()
 
-    def _pump(self) -> None:
-        assert self.network is not None
-        self.network.pump()
-
-    def _step_drives(self, dt_s: float) -> None:
-        assert self.local is not None
-        self.local.step(dt_s)
-
     def _drive_time(self) -> float:
         """Lockstep: the drives' simulated time, which stamps the CAN log."""
         return self.local.time_s if self.local is not None else 0.0
-
-    def _answer_now(self) -> None:
-        assert self.local is not None
-        self.local.answer_now()
-        self._pump()
 
     # -- enable ---------------------------------------------------------------------------------
     def _need_cycle(self) -> Cycle:
@@ -463,15 +453,15 @@ class CanBackend(Backend):
     @contextlib.contextmanager
     def _sdo_in_cycle(self) -> Iterator[None]:
         """SDO transfers between cycles: in lockstep the drives must answer each at once."""
-        net = self.network
-        if net is None or not self.lockstep:
+        ls = self.lockstep_bus
+        if ls is None:
             yield
             return
-        net.after_send = self._answer_now
+        ls.answer_sends = True
         try:
             yield
         finally:
-            net.after_send = None
+            ls.answer_sends = False
 
     def _twin_snapshot(self, tag: str) -> None:
         if self.local is not None:
@@ -552,15 +542,13 @@ class CanBackend(Backend):
         wait on it). The notifier stops within its 50 ms cycle, between enable and the
         run; frames meanwhile wait in the interface's queue."""
         net, cycle = self.network, self.cycle
-        if self.lockstep or net is None or cycle is None or (cycle.receiver is not None) == on:
+        if self.lockstep or net is None or cycle is None or cycle.receiving_here == on:
             return
         if on:
             net.stop_notifier()
-            cycle.pump = lambda: net.pump(_DRAIN_LIMIT)
-            cycle.receiver = net.receive_one
+            cycle.receive_here(True, _DRAIN_LIMIT)
         else:
-            cycle.receiver = None
-            cycle.pump = None
+            cycle.receive_here(False)
             net.start_notifier()
 
     def _disable(self, was: State) -> None:
@@ -572,8 +560,8 @@ class CanBackend(Backend):
             if was is not State.CONNECTED:
                 power.walk_to_disabled(cycle, self.ids, cycle.hold_targets(), self._pacer())
             assert self.network is not None
-            if self.lockstep:
-                self.network.after_send = self._answer_now
+            if self.lockstep_bus is not None:
+                self.lockstep_bus.answer_sends = True
             if self._fault is None:
                 bringup.release_consumers(self._nodes())
             for n in self.ids:

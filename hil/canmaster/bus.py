@@ -38,6 +38,7 @@ import canopen
 from hil.canmaster.config import CanConfig
 from hil.canmaster.echo import OwnFrames
 from hil.canmaster.frames import CanFrame
+from hil.canmaster.lockstep import LockstepBus
 from hil.errors import BackendError, InputError
 
 _LOG_SUFFIXES = (".asc", ".blf", ".log")
@@ -359,10 +360,9 @@ class MasterNetwork(canopen.Network):
         # answer. Re-entrant: in lockstep the cycle's own thread may dispatch inside a burst.
         self.rx_gate: contextlib.AbstractContextManager[object] = threading.RLock()
         self.malformed = 0
-        # Lockstep: called after every frame sent, so the in-process drives answer it (and
-        # the answer is dispatched) before a blocking canopen call waits for it.
-        self.after_send: Callable[[], None] | None = None
-        self._in_after_send = False
+        # Lockstep (a LockstepBus answering what is sent): the answer is dispatched here,
+        # right after the send, before a blocking canopen call waits for it.
+        self._dispatching = False
         self._lengths: dict[int, int] = {}
         self.listeners = [_Inbound(self, self.listeners[0])]  # type: ignore[list-item]
         # A short notifier cycle: stopping the notifier (lockstep hand-over) waits for it.
@@ -459,12 +459,13 @@ class MasterNetwork(canopen.Network):
             self.sent += 1
             if self.log is not None:
                 self.log(msg)
-        if self.after_send is not None and not self._in_after_send:
-            self._in_after_send = True
+        bus = self.bus
+        if isinstance(bus, LockstepBus) and bus.answer_sends and not self._dispatching:
+            self._dispatching = True
             try:
-                self.after_send()
+                self.pump()
             finally:
-                self._in_after_send = False
+                self._dispatching = False
 
     def send_frame(self, frame: CanFrame) -> None:
         self.send_message(frame.cob_id, frame.data)

@@ -8,13 +8,14 @@ following error, a heartbeat lost or one that says the node left OPERATIONAL.
 The first of these becomes a :class:`CycleFault` (node, code, meaning); the
 caller quick-stops all drives before it reports it.
 
-Three ways to receive. Wall clock, bring-up and shutdown: canopen's notifier thread
-calls the subscriptions and the cycle waits for the TPDOs with a timeout. Wall clock,
-the run: the cycle's own thread receives (``receiver``: one frame within a timeout) and
-drains what came between ticks (``pump``), so no second thread is woken per frame or
-hands the answers over. Lockstep: the caller steps the drives (``stepper``) and the
-cycle then drains the bus in its own thread (``pump``), so a run is one thread and the
-same every time.
+Two ways to receive, both the network's. Wall clock, bring-up and shutdown: canopen's
+notifier thread calls the subscriptions and the cycle waits for the TPDOs with a timeout.
+Wall clock, the run, and lockstep always: the cycle's own thread receives
+(:meth:`receive_here`): it drains what came between ticks and takes the answers itself,
+so no second thread is woken per frame or hands them over. In lockstep the network's
+bus is a :class:`~hil.canmaster.lockstep.LockstepBus`: the cycle lets the drives' time
+pass on it (``advance``) and then drains it, so a run is one thread and the same every
+time.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ import canopen
 from hil.canmaster import frames
 from hil.canmaster import objects as od
 from hil.canmaster.bus import MasterNetwork
+from hil.canmaster.lockstep import LockstepBus
 from hil.canmaster.watch import TpdoPolicy, TpdoWatch
 
 
@@ -125,11 +127,12 @@ class Cycle:
         self.heartbeat_timeout_s = heartbeat_timeout_s
         self.tpdo_timeout_s = tpdo_timeout_s
         self._clock = clock
-        self.stepper: Callable[[float], None] | None = None  # lockstep: advance the drives
-        self.pump: Callable[[], object] | None = None  # lockstep (and the wall run): drain the bus here
-        # Wall clock, during the run: this thread receives (one frame within a timeout,
-        # dispatched; False when none came) instead of canopen's notifier thread.
-        self.receiver: Callable[[float], bool] | None = None
+        bus = network.bus
+        self.lockstep_bus: LockstepBus | None = bus if isinstance(bus, LockstepBus) else None
+        # This thread receives (drains between ticks, takes the answers in the wait) instead
+        # of canopen's notifier thread: always in lockstep; in a wall-clock run, once on.
+        self.receiving_here = self.lockstep_bus is not None
+        self.drain_limit: int | None = None
         self.sim_t = 0.0
         self.stats = CycleStats()
         self.marks = TickMarks()
@@ -178,7 +181,11 @@ class Cycle:
     # -- time -----------------------------------------------------------------------------
     @property
     def lockstep(self) -> bool:
-        return self.stepper is not None
+        return self.lockstep_bus is not None
+
+    def receive_here(self, on: bool, drain_limit: int | None = None) -> None:
+        """Wall clock: this thread receives (the notifier stopped by the caller), or not."""
+        self.receiving_here, self.drain_limit = on, drain_limit
 
     def now(self) -> float:
         return self.sim_t if self.lockstep else self._clock()
@@ -265,13 +272,13 @@ class Cycle:
     def wait_for(self, pred: Callable[[], bool], timeout_s: float) -> bool:
         """Wait until ``pred()`` holds: on the wall clock for a callback to make it so; in
         lockstep by letting the drives' time pass in 1 ms steps (up to ``timeout_s``)."""
-        if not self.lockstep and self.receiver is not None:
+        if not self.lockstep and self.receiving_here:
             end = time.perf_counter() + timeout_s
             while not pred():
                 left = end - time.perf_counter()
                 if left <= 0:
                     return False
-                self.receiver(left)
+                self.network.receive_one(left)
             return True
         if not self.lockstep:
             with self._cond:
@@ -302,13 +309,13 @@ class Cycle:
         self.stats.syncs += 1
 
     def _tick_lockstep(self, dt_s: float) -> None:
-        assert self.stepper is not None and self.pump is not None
+        assert self.lockstep_bus is not None
         if self.sim_t + 1e-12 >= self._next_hb:
             self.master_heartbeat()
             self._next_hb = self.sim_t + self.heartbeat_period_s
-        self.stepper(dt_s)
+        self.lockstep_bus.advance(dt_s)
         self.sim_t += dt_s
-        self.pump()
+        self.network.pump()
 
     def _advance_lockstep(self) -> None:
         self._tick_lockstep(self.period_s)
@@ -342,8 +349,8 @@ class Cycle:
             raise self._fault
         if not lenient:
             self.check_heartbeats()
-        if self.pump is not None:
-            self.pump()  # what came since the last tick belongs to no SYNC of this one
+        if self.receiving_here:
+            self.network.pump(self.drain_limit)  # what came since the last tick: no SYNC of this one
         with self._cond:
             # Answers to the last SYNC that came after the wait but before this SYNC: data.
             late = {n: v for n, v in self._got.items() if n not in self._returned}
@@ -364,8 +371,8 @@ class Cycle:
         if self.lockstep:
             self._advance_lockstep()
             got = dict(self._got)
-        elif self.receiver is not None:
-            got, stamped_late = self._receive_tpdos(self.receiver, t0, sent, wait, lenient)
+        elif self.receiving_here:
+            got, stamped_late = self._receive_tpdos(self.network.receive_one, t0, sent, wait, lenient)
         else:
             got, stamped_late = self._await_tpdos(t0, sent, wait, lenient)
         marks.answered = _now_ns()

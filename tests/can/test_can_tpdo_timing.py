@@ -136,7 +136,7 @@ def test_a_cycle_held_in_its_own_receiving_takes_the_answers_on_the_bus_as_on_ti
     # wait and the period), it then takes nodes 2-6 from the bus, stamped in the wait: fresh
     # answers to their SYNC, not late and never the next SYNC's.
     b = _enabled(backend_factory, slow_config)
-    assert b.network is not None and b.cycle is not None and b.cycle.receiver is not None
+    assert b.network is not None and b.cycle is not None and b.cycle.receiving_here
     armed = [True]
 
     def stall(can_id: int, data: bytearray, timestamp: float) -> None:
