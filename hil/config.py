@@ -14,15 +14,15 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, ClassVar
 
-from hil.canmaster.config import CanConfig
+from hil.canmaster.canconfig import CanConfig
 from hil.configbase import build_section, in_range, positive, require
 from hil.errors import ConfigError
-from hil.mavlink.config import CueingConfig, MavlinkConfig
+from hil.mavlink.mavconfig import CueingConfig, MavlinkConfig
 from hil.platformconfig import ActuatorConfig as ActuatorConfig
 from hil.platformconfig import EulerOrder as EulerOrder
 from hil.platformconfig import GeometryConfig as GeometryConfig
 from hil.platformconfig import PayloadConfig as PayloadConfig
-from sim.config import SimConfig
+from sim.simconfig import SimConfig
 from trajectories.limits import PlannerConfig
 from trajectories.shapes import SpiralParams
 

@@ -35,7 +35,7 @@ from typing import Any
 import can
 import canopen
 
-from hil.canmaster.config import CanConfig
+from hil.canmaster.canconfig import CanConfig
 from hil.canmaster.echo import OwnFrames
 from hil.canmaster.frames import CanFrame
 from hil.canmaster.lockstep import LockstepBus

@@ -23,11 +23,11 @@ from hil.commands.runcli import (
     tick_rate,
 )
 from hil.errors import InputError
-from hil.mavlink.config import CUEING_MODES, MavlinkConfig, resolve
 from hil.mavlink.cue import MotionCue
 from hil.mavlink.decode import VehicleSample
 from hil.mavlink.feed import MavlinkFeed, parse_connection, parse_source
 from hil.mavlink.live import LiveMotion
+from hil.mavlink.mavconfig import CUEING_MODES, MavlinkConfig, resolve
 from hil.mavlink.replay import ReplayFeed, is_tlog_path
 from hil.mavlink.signing import load_signing_key
 from hil.mavlink.tlog import open_writer

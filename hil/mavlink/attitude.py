@@ -34,8 +34,8 @@ from typing import Any
 import numpy as np
 
 from hil.geometry import Platform
-from hil.mavlink.config import CueingParams
 from hil.mavlink.decode import VehicleSample
+from hil.mavlink.mavconfig import CueingParams
 from hil.mavlink.washout import (
     KNEE_FRACTION,
     Array,

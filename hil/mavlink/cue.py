@@ -24,10 +24,10 @@ import numpy as np
 
 from hil.geometry import Platform
 from hil.mavlink.attitude import workspace_reach
-from hil.mavlink.config import CueingConfig, CueProfile, MavlinkConfig, resolve
 from hil.mavlink.cueprofile import ProfiledCue
 from hil.mavlink.decode import VehicleSample
 from hil.mavlink.fade import Fade
+from hil.mavlink.mavconfig import CueingConfig, CueProfile, MavlinkConfig, resolve
 from hil.mavlink.washout import Array, CueOutput
 
 CueState = Literal["waiting", "fading_in", "following", "fading_out", "holding"]

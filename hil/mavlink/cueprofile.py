@@ -1,7 +1,7 @@
 """Running a cueing profile: one core per setting, and the ground/air switch.
 
 What a profile name stands for (the presets over [cueing], resolved into a
-:class:`~hil.mavlink.config.CueProfile`) is settings, in ``hil.mavlink.config``.
+:class:`~hil.mavlink.mavconfig.CueProfile`) is settings, in ``hil.mavlink.mavconfig``.
 :class:`ProfiledCue` runs one core (washout or attitude) per setting on every sample
 and blends them by the vehicle's landed state; pure, like the cores.
 """
@@ -13,9 +13,9 @@ from typing import Any, Protocol
 import numpy as np
 
 from hil.mavlink.attitude import AttitudeCue
-from hil.mavlink.config import CueingParams, CueProfile
 from hil.mavlink.decode import VehicleSample
 from hil.mavlink.fade import Fade
+from hil.mavlink.mavconfig import CueingParams, CueProfile
 from hil.mavlink.washout import Array, CueOutput, Washout
 
 

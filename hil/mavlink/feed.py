@@ -31,7 +31,6 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import all as mavlink2
 
 from hil.errors import InputError
-from hil.mavlink.config import MavlinkConfig
 from hil.mavlink.coords import Vec3, body_rates_between, gravity_specific_force, specific_force_from_velocity
 from hil.mavlink.decode import (
     DROP_REASONS,
@@ -44,6 +43,7 @@ from hil.mavlink.decode import (
     decode,
 )
 from hil.mavlink.link import TcpLink
+from hil.mavlink.mavconfig import MavlinkConfig
 from hil.mavlink.signing import SignatureChecker, wall_ticks
 from hil.mavlink.streams import StreamRequester
 from hil.mavlink.tlog import TlogWriter

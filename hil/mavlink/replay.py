@@ -30,8 +30,8 @@ from pathlib import Path
 from typing import Any
 
 from hil.errors import InputError
-from hil.mavlink.config import MavlinkConfig
 from hil.mavlink.feed import MavlinkFeed
+from hil.mavlink.mavconfig import MavlinkConfig
 from hil.mavlink.tlog import Record, Tlog, read_tlog
 
 # After the cue's fade to neutral ends, the jerk-limited follower takes a moment to

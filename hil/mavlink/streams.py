@@ -23,7 +23,7 @@ from typing import Any
 from pymavlink.dialects.v20 import all as mavlink2
 
 from hil.errors import ConfigError
-from hil.mavlink.config import MavlinkConfig
+from hil.mavlink.mavconfig import MavlinkConfig
 
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_RESULT_ACCEPTED = 0

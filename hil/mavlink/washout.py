@@ -42,8 +42,8 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from hil.mavlink.config import AXES, CueingParams
 from hil.mavlink.coords import G0_M_S2, Vec3
+from hil.mavlink.mavconfig import AXES, CueingParams
 
 Array = npt.NDArray[np.float64]
 

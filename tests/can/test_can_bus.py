@@ -11,7 +11,7 @@ import can
 import pytest
 
 from hil.canmaster.bus import MasterNetwork, TrafficLog, check_log_path, open_bus, resolve_settings
-from hil.canmaster.config import CanConfig
+from hil.canmaster.canconfig import CanConfig
 from hil.canmaster.frames import rpdo1, sync
 from hil.errors import BackendError, InputError
 

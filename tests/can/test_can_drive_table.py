@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from hil.canmaster import objects as od
 from hil.canmaster.bringup import leg_plan
 from hil.canmaster.bus import ErrorFrames, bitrate_note, parse_can_opts, resolve_settings
-from hil.canmaster.config import CanConfig
+from hil.canmaster.canconfig import CanConfig
 from hil.canmaster.plan import Identity, Kind, Policy, configuration_steps, interpolation_for
 from hil.canmaster.units import OWN_UNITS, LegUnits
 from hil.cli import main

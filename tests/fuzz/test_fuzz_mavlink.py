@@ -19,7 +19,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import all as mav2
 
-from hil.mavlink.config import MavlinkConfig
 from hil.mavlink.decode import (
     ANGLE_SLACK_RAD,
     MAX_RATE_RAD_S,
@@ -31,6 +30,7 @@ from hil.mavlink.decode import (
     decode,
 )
 from hil.mavlink.feed import FALLBACK_ATTITUDE, FORCE_PRIORITY, MavlinkFeed
+from hil.mavlink.mavconfig import MavlinkConfig
 from hil.mavlink.signing import NEW_STREAM_SLACK_TICKS, TICKS_PER_S, wall_ticks
 from hil.mavlink.triage import JUNK_TAIL, Newest, carries_heartbeat, headers
 from tests.fuzz.mavgen import Link, Motion, Packer, drain_to_sentinel, encode, motions

@@ -25,10 +25,10 @@ import pytest
 from hil.cli import main
 from hil.errors import EXIT_OK, EXIT_USAGE
 from hil.geometry import Platform
-from hil.mavlink.config import MavlinkConfig
 from hil.mavlink.coords import G0_M_S2, ned_to_body
 from hil.mavlink.feed import MavlinkFeed
 from hil.mavlink.flights import GUSTS, Flight, MotionState, Phase, Setpoint
+from hil.mavlink.mavconfig import MavlinkConfig
 from hil.mavlink.profiles import PROFILES
 from hil.mavlink.sender import FAULTS
 from hil.workspace import evaluate

@@ -23,8 +23,8 @@ import pytest
 from pymavlink.dialects.v20 import all as mavlink2
 
 from hil.errors import ConfigError
-from hil.mavlink.config import MavlinkConfig
 from hil.mavlink.feed import BUDGET_FLOOR, DRAIN_BUDGETS, MavlinkFeed
+from hil.mavlink.mavconfig import MavlinkConfig
 from hil.mavlink.sender import MotionSender
 from hil.mavlink.triage import MAX_NEWEST, Newest
 

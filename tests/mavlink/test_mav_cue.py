@@ -13,11 +13,11 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from hil.mavlink.config import CueingConfig, MavlinkConfig
 from hil.mavlink.coords import G0_M_S2
 from hil.mavlink.cue import MotionCue
 from hil.mavlink.decode import VehicleSample
 from hil.mavlink.fade import Fade
+from hil.mavlink.mavconfig import CueingConfig, MavlinkConfig
 
 NEUTRAL = np.array([0.0, 0.0, 0.1, 0.0, 0.0, 0.0])
 DT = 0.02

@@ -35,7 +35,12 @@ from hil.mavlink.attitude import (
     soft_limit_tilt,
     workspace_reach,
 )
-from hil.mavlink.config import (
+from hil.mavlink.coords import G0_M_S2
+from hil.mavlink.cue import MotionCue
+from hil.mavlink.cueprofile import ProfiledCue
+from hil.mavlink.decode import VehicleSample
+from hil.mavlink.fade import Fade
+from hil.mavlink.mavconfig import (
     AXES,
     BUILTIN,
     BUILTIN_TOML,
@@ -46,11 +51,6 @@ from hil.mavlink.config import (
     preset_names,
     resolve,
 )
-from hil.mavlink.coords import G0_M_S2
-from hil.mavlink.cue import MotionCue
-from hil.mavlink.cueprofile import ProfiledCue
-from hil.mavlink.decode import VehicleSample
-from hil.mavlink.fade import Fade
 from hil.mavlink.sender import SyntheticFlight
 from hil.mavlink.washout import (
     _GRAVITY_UP,

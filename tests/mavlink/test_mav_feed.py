@@ -14,7 +14,6 @@ from pathlib import Path
 import pytest
 
 from hil.errors import InputError
-from hil.mavlink.config import MavlinkConfig
 from hil.mavlink.coords import (
     G0_M_S2,
     euler_to_quaternion,
@@ -23,6 +22,7 @@ from hil.mavlink.coords import (
 )
 from hil.mavlink.decode import VehicleSample
 from hil.mavlink.feed import FORCE_PRIORITY, MavlinkFeed, parse_connection, parse_source
+from hil.mavlink.mavconfig import MavlinkConfig
 from hil.mavlink.sender import MotionSender
 from hil.mavlink.signing import SignatureChecker, load_signing_key
 

@@ -11,10 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.mavlink.config import CueingConfig, MavlinkConfig
 from hil.mavlink.coords import G0_M_S2
 from hil.mavlink.cue import MotionCue
 from hil.mavlink.feed import MavlinkFeed
+from hil.mavlink.mavconfig import CueingConfig, MavlinkConfig
 from hil.mavlink.sender import SyntheticFlight
 
 KEY = bytes(range(32, 64))

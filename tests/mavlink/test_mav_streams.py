@@ -22,9 +22,9 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import all as mavlink2
 
 from hil.errors import ConfigError, InputError
-from hil.mavlink.config import MavlinkConfig
 from hil.mavlink.feed import MavlinkFeed
 from hil.mavlink.link import TcpLink
+from hil.mavlink.mavconfig import MavlinkConfig
 from hil.mavlink.signing import SignatureChecker, wall_ticks
 from hil.mavlink.streams import (
     MAV_CMD_SET_MESSAGE_INTERVAL,

@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hil.mavlink.config import CueingConfig
 from hil.mavlink.coords import G0_M_S2
 from hil.mavlink.decode import VehicleSample
+from hil.mavlink.mavconfig import CueingConfig
 from hil.mavlink.washout import Washout, expm, translational_filter
 
 NEUTRAL = (0.0, 0.0, 0.1, 0.0, 0.0, 0.0)
