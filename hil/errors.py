@@ -65,15 +65,19 @@ class FaultRecord:
     host held the loop past ``max_stall_s``), ``guard`` (the workspace guard refused a
     setpoint), ``source`` (the motion source could give none), ``backend`` (bring-up or
     I/O), ``internal`` (a bug, stopped safely), ``shutdown`` (while disabling).
+    ``link``: for the loss of the master's own adapter, which way failed (``send`` or
+    ``receive``).
     """
 
     kind: str
     text: str
     node: int | None = None
     code: int | None = None
+    link: str | None = None
 
     def to_json(self) -> dict[str, Any]:
-        return {"kind": self.kind, "node": self.node, "code": self.code, "text": self.text}
+        return {"kind": self.kind, "node": self.node, "code": self.code, "text": self.text,
+                "link": self.link}
 
 
 class DriveFault(BackendError):
@@ -85,14 +89,15 @@ class DriveFault(BackendError):
 
     exit_code = EXIT_FAULT
 
-    def __init__(self, node: int, code: int, meaning: str) -> None:
+    def __init__(self, node: int, code: int, meaning: str, *, link: str | None = None) -> None:
         super().__init__(f"node {node}: fault 0x{code:04X} ({meaning})")
         self.node = node
         self.code = code
         self.meaning = meaning
+        self.link = link  # the master's adapter failed: "send" or "receive"
 
     def record(self) -> FaultRecord:
-        return FaultRecord("drive", str(self), self.node, self.code)
+        return FaultRecord("drive", str(self), self.node, self.code, self.link)
 
 
 class Interrupted(StewartError):

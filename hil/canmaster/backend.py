@@ -487,8 +487,11 @@ class CanBackend(Backend):
             # stop anyway; if it cannot go out, the drives' heartbeat consumers stop them.
             lost = CycleFault(self.cfg.master_node_id, CODE_COMMUNICATION,
                               f"CAN adapter error ({type(exc).__name__}: {exc})")
+            # Which way failed, before the quick stop tries the adapter again.
+            net = self.network
+            link = "receive" if net is not None and net.receive_error is exc else "send"
             self._quick_stop(lost)
-            raise DriveFault(lost.node, lost.code, lost.meaning) from None
+            raise DriveFault(lost.node, lost.code, lost.meaning, link=link) from None
 
     def _ramp(self, wanted: list[int]) -> list[int]:
         """Ramp in: until the command is reached once, move towards it at top leg speed."""

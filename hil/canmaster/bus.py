@@ -363,6 +363,8 @@ class MasterNetwork(canopen.Network):
         # Lockstep (a LockstepBus answering what is sent): the answer is dispatched here,
         # right after the send, before a blocking canopen call waits for it.
         self._dispatching = False
+        # Kept from the start: a fault injector may later wrap the bus it was given.
+        self.lockstep: LockstepBus | None = bus if isinstance(bus, LockstepBus) else None
         self._lengths: dict[int, int] = {}
         self.listeners = [_Inbound(self, self.listeners[0])]  # type: ignore[list-item]
         # A short notifier cycle: stopping the notifier (lockstep hand-over) waits for it.
@@ -390,7 +392,14 @@ class MasterNetwork(canopen.Network):
         if bus is None:
             return 0
         inbound = self.listeners[0]
-        while (limit is None or n < limit) and (msg := bus.recv(timeout=0)) is not None:
+        while limit is None or n < limit:
+            try:
+                msg = bus.recv(timeout=0)
+            except can.CanError as exc:
+                self.receive_error = exc  # kept as receive_one and the notifier keep it
+                raise
+            if msg is None:
+                break
             inbound.on_message_received(msg)  # type: ignore[no-untyped-call]
             n += 1
         return n
@@ -459,8 +468,8 @@ class MasterNetwork(canopen.Network):
             self.sent += 1
             if self.log is not None:
                 self.log(msg)
-        bus = self.bus
-        if isinstance(bus, LockstepBus) and bus.answer_sends and not self._dispatching:
+        ls = self.lockstep
+        if ls is not None and ls.answer_sends and not self._dispatching:
             self._dispatching = True
             try:
                 self.pump()

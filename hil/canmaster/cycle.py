@@ -127,8 +127,7 @@ class Cycle:
         self.heartbeat_timeout_s = heartbeat_timeout_s
         self.tpdo_timeout_s = tpdo_timeout_s
         self._clock = clock
-        bus = network.bus
-        self.lockstep_bus: LockstepBus | None = bus if isinstance(bus, LockstepBus) else None
+        self.lockstep_bus: LockstepBus | None = network.lockstep
         # This thread receives (drains between ticks, takes the answers in the wait) instead
         # of canopen's notifier thread: always in lockstep; in a wall-clock run, once on.
         self.receiving_here = self.lockstep_bus is not None

@@ -302,9 +302,12 @@ def sc_bus_error(config: Config, platform: Platform, out: Path) -> Result:
     res.detail.append("drives left alone after the master's bus died: "
                       + ("all FAULT (0x8250 RPDO time-out / 0x8130 heartbeat), pulses off" if drives_safe
                          else "NOT all faulted"))
+    records = ls.summary.get("fault_records", []) if ls.summary else []
     return res.finish(**{
         "run ends with a reported fault (exit 1, summary written)":
             escaped is None and ls.summary.get("exit_code") == EXIT_FAULT,
+        "the fault is the adapter's send (0x8100)":
+            bool(records) and records[0].get("code") == 0x8100 and records[0].get("link") == "send",
         "drives reach a safe state on their own": drives_safe,
         "nothing sent outside [0, stroke]": res.max_outside_m == 0.0,
     })
@@ -336,7 +339,7 @@ def sc_bus_error_recv(config: Config, platform: Platform, out: Path) -> Result:
         "run ends with a reported fault (exit 1, summary written)":
             escaped is None and ls.summary.get("exit_code") == EXIT_FAULT,
         "the fault names the adapter's receive error (0x8100)":
-            bool(records) and records[0].get("code") == 0x8100 and "receive error" in faults[0],
+            bool(records) and records[0].get("code") == 0x8100 and records[0].get("link") == "receive",
         "quick stop reached all six": len(stopped) == 6 and all(
             st in ("QUICK_STOP_ACTIVE", "SWITCH_ON_DISABLED") for st in stopped),
         "drives reach a safe state on their own": drives_safe,

@@ -22,7 +22,7 @@ def _records(*records: FaultRecord) -> list[dict[str, Any]]:
 def test_a_drive_fault_records_its_node_and_code() -> None:
     rec = DriveFault(4, 0x8250, "TPDO1 missing 3 cycles in a row").record()
     assert rec == FaultRecord("drive", "node 4: fault 0x8250 (TPDO1 missing 3 cycles in a row)", 4, 0x8250)
-    assert rec.to_json() == {"kind": "drive", "node": 4, "code": 0x8250, "text": rec.text}
+    assert rec.to_json() == {"kind": "drive", "node": 4, "code": 0x8250, "text": rec.text, "link": None}
 
 
 def test_pdo_time_outs_alone_are_told_by_their_fields_not_their_text() -> None:

@@ -251,7 +251,8 @@ def test_a_stall_returns_home_from_where_the_legs_held(config: Config, platform:
     # tick 150 was due at 3.00 s; the loop woke at 3.18 s, 9 deadlines late
     assert s["faults"][0].startswith("scheduler stalled 180 ms at t=3.180 s (9 deadlines skipped")
     # The same fault as a record: its kind, no drive in it, the text as in "faults".
-    assert s["fault_records"] == [{"kind": "stall", "node": None, "code": None, "text": s["faults"][0]}]
+    assert s["fault_records"] == [{"kind": "stall", "node": None, "code": None, "text": s["faults"][0],
+                                   "link": None}]
     held = rec.sent[149].stroke_m
     # the first setpoint after the stall is where the legs held, not a jump down the timeline
     assert max(abs(a - b) for a, b in zip(rec.sent[150].stroke_m, held, strict=True)) < 1e-9

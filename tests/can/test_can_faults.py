@@ -272,7 +272,8 @@ def test_fault_through_the_run_loop(config: Config, platform: Platform, channel:
     assert result.exit_code == EXIT_FAULT
     assert s["faults"][0].startswith("node 3: fault 0x8611 (EMCY: following error")
     # What reads the summary compares the record's fields (hil.testing.runs), not its text.
-    assert s["fault_records"][0] == {"kind": "drive", "node": 3, "code": 0x8611, "text": s["faults"][0]}
+    assert s["fault_records"][0] == {"kind": "drive", "node": 3, "code": 0x8611, "text": s["faults"][0],
+                                     "link": None}
     assert not only_pdo_timeouts(s["fault_records"])
     assert s["backend_summary"]["fault"]["node"] == 3
     assert any("quick stop of all drives" in e for e in s["backend_summary"]["events"])
