@@ -25,7 +25,7 @@ from typing import Any
 
 from hil.errors import InputError
 
-_STATS = ("p50", "p99", "max")
+_STATS = ("p50", "p99", "max")  # a distribution: p50 and p99, max where kept
 _WIDE = 160  # characters of a value in a table cell; the rest is in the command's JSON
 
 
@@ -60,36 +60,61 @@ def machine() -> str:
             + f", {host.system()} {host.release()}, Python {host.python_version()}")
 
 
-def stamp(command: str, when: float | None = None) -> str:
-    """The line above a written table: what measured it, where and when."""
+def stamp(command: str, when: float | None = None, on: str | None = None) -> str:
+    """The line above a written table: what measured it, where (``on``: this host) and when."""
     t = time.strftime("%Y-%m-%d %H:%M", time.localtime(when))
-    return f"Written by `{command}` on {machine()}, {t}."
+    return f"Written by `{command}` on {on or machine()}, {t}."
+
+
+def _number(value: float | int) -> str:
+    if isinstance(value, int):
+        return f"{value:,}"
+    if math.isnan(value):
+        return "nan"
+    return f"{value:,.4g}" if abs(value) < 1e4 else f"{value:,.0f}"
+
+
+def _is_stats(value: Any) -> bool:
+    return isinstance(value, Mapping) and "p50" in value and "p99" in value
+
+
+def _compact(value: Any) -> str:
+    """Any value in a few characters: numbers rounded, tables as ``key value`` pairs."""
+    if isinstance(value, bool) or value is None:
+        return json.dumps(value)
+    if isinstance(value, int | float):
+        return _number(value)
+    if isinstance(value, str):
+        return value
+    if _is_stats(value):
+        keys = [k for k in _STATS if k in value]
+        return " / ".join(_compact(value[k]) for k in keys) + f" ({' / '.join(keys)}" + (
+            f", n {_compact(value['n'])})" if "n" in value else ")")
+    if isinstance(value, Mapping):
+        return ", ".join(f"{k} {_compact(v)}" for k, v in value.items())
+    if isinstance(value, list | tuple):
+        return "; ".join(_compact(v) for v in value)
+    return str(value)
 
 
 def cell(value: Any) -> str:
     """A value as a table cell: numbers rounded, a distribution as p50 / p99 / max."""
-    if isinstance(value, bool) or value is None:
-        text = json.dumps(value)
-    elif isinstance(value, float):
-        text = ("nan" if math.isnan(value) else f"{value:,.4g}" if abs(value) < 1e4
-                else f"{value:,.0f}")
-    elif isinstance(value, int):
-        text = f"{value:,}"
-    elif isinstance(value, Mapping) and all(k in value for k in _STATS):
-        text = " / ".join(cell(value[k]) for k in _STATS) + " (p50 / p99 / max" + (
-            f", n {cell(value['n'])})" if "n" in value else ")")
-    elif isinstance(value, str):
-        text = value
-    else:
-        text = json.dumps(value, separators=(", ", ": "))
-    text = text.replace("|", "\\|").replace("\n", " ")
+    text = _compact(value).replace("|", "\\|").replace("\n", " ")
     return text if len(text) <= _WIDE else text[:_WIDE - 1].rstrip() + "…"
+
+
+def _rows(key: str, value: Any) -> list[tuple[str, Any]]:
+    """A nested table's figures as rows of their own (``a.b``, one level), a distribution
+    as one row; what is deeper goes in the row's cell."""
+    if isinstance(value, Mapping) and value and not _is_stats(value):
+        return [(f"{key}.{k}", v) for k, v in value.items()]
+    return [(key, value)]
 
 
 def figures_table(figures: Mapping[str, Any]) -> list[str]:
     """One row per figure: its key (units in its name) and its value."""
     rows = ["| figure | value |", "|---|---|"]
-    rows += [f"| `{key}` | {cell(value)} |" for key, value in figures.items()]
+    rows += [f"| `{key}` | {cell(value)} |" for k, v in figures.items() for key, value in _rows(k, v)]
     return rows
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -83,8 +84,12 @@ def test_cells() -> None:
 
 
 def test_figures_table_and_stamp() -> None:
-    assert figures_table({"ik_us": 2.1, "verdicts": {"50/s": "clean"}}) == [
-        "| figure | value |", "|---|---|", "| `ik_us` | 2.1 |", '| `verdicts` | {"50/s": "clean"} |']
+    assert figures_table({"ik_us": 2.1, "verdicts": {"50/s": "clean"},
+                          "tick_us": {"p50": 1.0, "p99": 2.0, "max": 3.0},
+                          "trials": [{"rate_hz": 50.0, "ok": True}, {"rate_hz": 100.0, "ok": False}]}) == [
+        "| figure | value |", "|---|---|", "| `ik_us` | 2.1 |", "| `verdicts.50/s` | clean |",
+        "| `tick_us` | 1 / 2 / 3 (p50 / p99 / max) |",
+        "| `trials` | rate_hz 50, ok true; rate_hz 100, ok false |"]
     line = stamp("stewart-hil bench --only model", when=0.0)
     assert line.startswith("Written by `stewart-hil bench --only model` on ") and "Python 3." in line
 
@@ -121,3 +126,19 @@ def test_bench_writes_its_section_table(tmp_path: Path) -> None:
     block = text[text.index("<!-- begin bench model -->"):]
     assert block.splitlines()[1].startswith("Written by `stewart-hil bench --only model` on ")
     assert "| `" in block and block.rstrip().endswith("<!-- end bench model -->")
+
+
+def test_bench_tables_from_an_earlier_json(tmp_path: Path) -> None:
+    from hil.cli import main
+
+    bench = tmp_path / "bench.json"
+    bench.write_text(json.dumps({"host": {"time": "2026-12-25T15:18:00", "description": "the lab PC"},
+                                 "model": {"ik_single_us": 2.3}, "can": {"skipped": "no"}}))
+    doc = tmp_path / "results.md"
+    assert main(["bench", "--from-json", str(bench), "--results", str(doc)]) == 0
+    assert doc.read_text() == ("# Results\n\n<!-- begin bench model -->\n"
+                               "Written by `stewart-hil bench --only model` on the lab PC, "
+                               "2026-12-25 15:18.\n\n"
+                               "| figure | value |\n|---|---|\n| `ik_single_us` | 2.3 |\n"
+                               "<!-- end bench model -->\n")
+    assert main(["bench", "--from-json", str(bench)]) == 2
