@@ -179,10 +179,7 @@ class SimBackend(Backend):
         reading is of the physics time in ``Feedback.t_s``, which trails the
         tick by less than one physics step when the rates do not divide.
         """
-        if abs(period_s - self.period_s) > 1e-9 * self.period_s:
-            # The shaper interpolates over the backend's own period: one route for the rate.
-            raise BackendError(f"sim: the run ticks at {1 / period_s:g} Hz but this backend was made "
-                               f"for {1 / self.period_s:g} Hz (backend option rate_hz)")
+        self._require_period(period_s, self.period_s)  # the shaper: its own period
         return LATENCY_PERIODS[self.config.sim.interpolation] * period_s
 
     def _snapshot(self, tag: str) -> None:

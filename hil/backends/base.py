@@ -203,6 +203,13 @@ class Backend(abc.ABC):
         finally:
             self._state = State.CLOSED
 
+    def _require_period(self, run_period_s: float, own_period_s: float) -> None:
+        """One route for the rate: a backend made for one tick rate (its ``rate_hz`` option)
+        refuses a run at another."""
+        if abs(run_period_s - own_period_s) > 1e-9 * own_period_s:
+            raise BackendError(f"{self.name}: the run ticks at {1 / run_period_s:g} Hz but this "
+                               f"backend was made for {1 / own_period_s:g} Hz (backend option rate_hz)")
+
     def _faulted(self) -> None:
         """For a backend that stops on a fault of its own (a quick stop at enable)."""
         if self._state is not State.CLOSED:

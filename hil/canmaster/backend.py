@@ -162,7 +162,6 @@ class CanBackend(Backend):
         self.legs = len(self.ids)
         self.network: MasterNetwork | None = None
         self.cycle: Cycle | None = None
-        self.lockstep_bus: LockstepBus | None = None  # the master's bus, in lockstep
         self.local: LocalDrives | None = None  # the drives, when they are in-process
         self._heartbeat: MasterHeartbeat | None = None
         self._switch_interval: float | None = None
@@ -203,11 +202,8 @@ class CanBackend(Backend):
     def latency_s(self, period_s: float) -> float:
         """See :func:`hil.canmaster.localdrives.latency_s`; external drives are taken to
         move the lead-screw model's servo."""
-        if abs(period_s - self.period_s) > 1e-9 * self.period_s:
-            # One route for the rate: the option the backend was made with, which its cycle,
-            # its drives' time-outs and the bus budget all follow.
-            raise BackendError(f"can: the run ticks at {1 / period_s:g} Hz but this backend was made "
-                               f"for {1 / self.period_s:g} Hz (backend option rate_hz)")
+        # Its cycle, its drives' time-outs and the bus budget follow the backend's own rate.
+        self._require_period(period_s, self.period_s)
         if self.cfg.drive_lag_s is not None:
             return period_s + float(self.cfg.drive_lag_s)  # the user's drives, as measured
         plant = self.plant if self.plant is not None else self._plant_hook
@@ -334,7 +330,7 @@ class CanBackend(Backend):
             # the run, every frame sent (SDO, NMT) is answered at once, so the bring-up takes
             # no wall time and leaves the drives in the same state every run.
             assert self.local is not None
-            bus = self.lockstep_bus = LockstepBus(bus, self.local)
+            bus = LockstepBus(bus, self.local)
         self.network = net = MasterNetwork(bus, self._log)
         nodes: dict[int, canopen.RemoteNode] = {}
         for n in self.ids:
@@ -371,6 +367,11 @@ class CanBackend(Backend):
         return self.local.time_s if self.local is not None else 0.0
 
     # -- enable ---------------------------------------------------------------------------------
+    @property
+    def lockstep_bus(self) -> LockstepBus | None:
+        """The master's bus in lockstep (the network's), else None."""
+        return self.network.lockstep if self.network is not None else None
+
     def _need_cycle(self) -> Cycle:
         if self.cycle is None:
             raise BackendError(f"can: not connected (state {self.state.value})")

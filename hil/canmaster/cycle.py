@@ -127,10 +127,9 @@ class Cycle:
         self.heartbeat_timeout_s = heartbeat_timeout_s
         self.tpdo_timeout_s = tpdo_timeout_s
         self._clock = clock
-        self.lockstep_bus: LockstepBus | None = network.lockstep
         # This thread receives (drains between ticks, takes the answers in the wait) instead
         # of canopen's notifier thread: always in lockstep; in a wall-clock run, once on.
-        self.receiving_here = self.lockstep_bus is not None
+        self.receiving_here = network.lockstep is not None
         self.drain_limit: int | None = None
         self.sim_t = 0.0
         self.stats = CycleStats()
@@ -179,8 +178,12 @@ class Cycle:
 
     # -- time -----------------------------------------------------------------------------
     @property
+    def lockstep_bus(self) -> LockstepBus | None:
+        return self.network.lockstep
+
+    @property
     def lockstep(self) -> bool:
-        return self.lockstep_bus is not None
+        return self.network.lockstep is not None
 
     def receive_here(self, on: bool, drain_limit: int | None = None) -> None:
         """Wall clock: this thread receives (the notifier stopped by the caller), or not."""

@@ -172,3 +172,16 @@ def test_every_backend_takes_typed_options_and_refuses_an_unknown_one(
     assert dataclasses.is_dataclass(b.options) and b.options.rate_hz == 100.0  # type: ignore[attr-defined]
     with pytest.raises(dataclasses.FrozenInstanceError):
         b.options.rate_hz = 50.0  # type: ignore[attr-defined,misc]
+
+
+@pytest.mark.parametrize("name", ["sim", "can"])
+def test_a_backend_made_for_one_rate_refuses_a_run_at_another(
+        name: str, config: Config, platform: Platform) -> None:
+    options: dict[str, object] = {"rate_hz": 100.0}
+    if name == "can":
+        options.update(channel=f"seam-{uuid.uuid4().hex[:8]}", clock="sim")
+    b = create_backend(name, config, platform, options)
+    assert b.latency_s(0.01) >= 0.0
+    with pytest.raises(BackendError, match=rf"^{name}: the run ticks at 50 Hz but this backend was "
+                                           r"made for 100 Hz \(backend option rate_hz\)$"):
+        b.latency_s(0.02)
